@@ -1,0 +1,203 @@
+/* ----------------------------------------------------------------------
+   compute ID group selfprop/contacts kn KN gamman GN gammat GT
+                                       [wall KN GN GT xlo xhi ylo yhi]
+
+   The coefficients are those of pair gran/hooke and fix wall/gran hooke:
+   a pair with overlap d and relative normal/tangential speeds vn, vt feels
+   kn*d - meff*gamman*vn and -meff*gammat*vt, meff = mi*mj/(mi+mj) (pairs) or
+   mi (walls). Walls are the lines x = xlo, xhi and y = ylo, yhi.
+
+   Global vector (extensive except [6]):
+     [0] elastic energy of disk-disk overlaps, sum kn*d^2/2
+     [1] elastic energy of disk-wall overlaps
+     [2] power dissipated by disk-disk dashpots, sum meff*(gn*vn^2 + gt*vt^2)
+     [3] power dissipated by disk-wall dashpots
+     [4] number of disk-disk contacts
+     [5] number of disk-wall contacts
+     [6] largest overlap divided by the smaller radius of the contact
+   Global scalar: [0] + [1], the elastic energy.
+   Rotation is ignored (the study's disks do not rotate; run with fix nve).
+------------------------------------------------------------------------- */
+
+#include "compute_selfprop_contacts.h"
+
+#include "atom.h"
+#include "comm.h"
+#include "error.h"
+#include "force.h"
+#include "neigh_list.h"
+#include "neighbor.h"
+#include "update.h"
+#include "utils.h"
+
+#include <cmath>
+#include <cstring>
+
+using namespace LAMMPS_NS;
+
+static constexpr int NVALUES = 7;
+
+ComputeSelfPropContacts::ComputeSelfPropContacts(LAMMPS *lmp, int narg, char **arg) :
+    Compute(lmp, narg, arg), kn(0.0), gamman(0.0), gammat(0.0), wall_flag(0), wall_kn(0.0),
+    wall_gamman(0.0), wall_gammat(0.0), list(nullptr), computed_step(-1)
+{
+  if (!atom->radius_flag) error->all(FLERR, "Compute selfprop/contacts requires atom attribute radius");
+
+  int iarg = 3;
+  int have = 0;
+  while (iarg < narg) {
+    if (strcmp(arg[iarg], "kn") == 0 || strcmp(arg[iarg], "gamman") == 0 ||
+        strcmp(arg[iarg], "gammat") == 0) {
+      if (iarg + 2 > narg) utils::missing_cmd_args(FLERR, "compute selfprop/contacts", error);
+      const double val = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
+      if (val < 0.0)
+        error->all(FLERR, "Compute selfprop/contacts {} must be >= 0, got {}", arg[iarg], arg[iarg + 1]);
+      if (arg[iarg][0] == 'k') kn = val, have |= 1;
+      else if (arg[iarg][5] == 'n') gamman = val, have |= 2;
+      else gammat = val, have |= 4;
+      iarg += 2;
+    } else if (strcmp(arg[iarg], "wall") == 0) {
+      if (iarg + 8 > narg) utils::missing_cmd_args(FLERR, "compute selfprop/contacts wall", error);
+      wall_flag = 1;
+      wall_kn = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
+      wall_gamman = utils::numeric(FLERR, arg[iarg + 2], false, lmp);
+      wall_gammat = utils::numeric(FLERR, arg[iarg + 3], false, lmp);
+      wall_lo[0] = utils::numeric(FLERR, arg[iarg + 4], false, lmp);
+      wall_hi[0] = utils::numeric(FLERR, arg[iarg + 5], false, lmp);
+      wall_lo[1] = utils::numeric(FLERR, arg[iarg + 6], false, lmp);
+      wall_hi[1] = utils::numeric(FLERR, arg[iarg + 7], false, lmp);
+      if (wall_kn < 0.0 || wall_gamman < 0.0 || wall_gammat < 0.0)
+        error->all(FLERR, "Compute selfprop/contacts wall coefficients must be >= 0");
+      if (wall_hi[0] <= wall_lo[0] || wall_hi[1] <= wall_lo[1])
+        error->all(FLERR, "Compute selfprop/contacts wall needs xlo < xhi and ylo < yhi");
+      iarg += 8;
+    } else {
+      error->all(FLERR, "Unknown compute selfprop/contacts keyword: {} (known: kn, gamman, gammat, wall)",
+                 arg[iarg]);
+    }
+  }
+  if (!(have & 1)) error->all(FLERR, "Compute selfprop/contacts needs the kn keyword");
+
+  scalar_flag = 1;
+  vector_flag = 1;
+  size_vector = NVALUES;
+  extscalar = 1;
+  extvector = -1;
+  extlist = new int[NVALUES]{1, 1, 1, 1, 1, 1, 0};
+  vector = new double[NVALUES];
+}
+
+ComputeSelfPropContacts::~ComputeSelfPropContacts()
+{
+  delete[] vector;
+  delete[] extlist;
+}
+
+void ComputeSelfPropContacts::init()
+{
+  if (force->pair == nullptr)
+    error->all(FLERR, "Compute selfprop/contacts requires a pair style (for its neighbor cutoff)");
+  if (!comm->ghost_velocity)
+    error->all(FLERR, "Compute selfprop/contacts requires ghost velocities: use comm_modify vel yes");
+  // the same (size) half list the granular pair styles use, so LAMMPS can share it
+  neighbor->add_request(this, NeighConst::REQ_SIZE);
+}
+
+void ComputeSelfPropContacts::init_list(int /*id*/, NeighList *ptr)
+{
+  list = ptr;
+}
+
+void ComputeSelfPropContacts::tally()
+{
+  if (computed_step == update->ntimestep) return;
+  invoked_vector = update->ntimestep;
+
+  double **x = atom->x;
+  double **v = atom->v;
+  const double *radius = atom->radius;
+  const double *rmass = atom->rmass;
+  const double *mass = atom->mass;
+  const int *type = atom->type;
+  const int *mask = atom->mask;
+  const int nlocal = atom->nlocal;
+  const int newton_pair = force->newton_pair;
+
+  double local[NVALUES] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+
+  const int inum = list->inum;
+  const int *ilist = list->ilist;
+  const int *numneigh = list->numneigh;
+  int **firstneigh = list->firstneigh;
+
+  for (int ii = 0; ii < inum; ii++) {
+    const int i = ilist[ii];
+    if (!(mask[i] & groupbit)) continue;
+    const double mi = rmass ? rmass[i] : mass[type[i]];
+    const int *jlist = firstneigh[i];
+    for (int jj = 0; jj < numneigh[i]; jj++) {
+      const int j = jlist[jj] & NEIGHMASK;
+      if (!(mask[j] & groupbit)) continue;
+      const double dx = x[i][0] - x[j][0];
+      const double dy = x[i][1] - x[j][1];
+      const double dz = x[i][2] - x[j][2];
+      const double rsq = dx * dx + dy * dy + dz * dz;
+      const double radsum = radius[i] + radius[j];
+      if (rsq >= radsum * radsum) continue;
+      // a pair with a ghost partner is listed on both ranks when newton is off
+      const double w = (j < nlocal || newton_pair) ? 1.0 : 0.5;
+      const double r = sqrt(rsq);
+      const double delta = radsum - r;
+      const double mj = rmass ? rmass[j] : mass[type[j]];
+      const double meff = mi * mj / (mi + mj);
+      const double rinv = r > 0.0 ? 1.0 / r : 0.0;
+      const double nx = dx * rinv, ny = dy * rinv, nz = dz * rinv;
+      const double vx = v[i][0] - v[j][0], vy = v[i][1] - v[j][1], vz = v[i][2] - v[j][2];
+      const double vn = vx * nx + vy * ny + vz * nz;
+      const double vt2 = vx * vx + vy * vy + vz * vz - vn * vn;
+      local[0] += w * 0.5 * kn * delta * delta;
+      local[2] += w * meff * (gamman * vn * vn + gammat * (vt2 > 0.0 ? vt2 : 0.0));
+      local[4] += w;
+      const double rmin = radius[i] < radius[j] ? radius[i] : radius[j];
+      if (rmin > 0.0 && delta / rmin > local[6]) local[6] = delta / rmin;
+    }
+  }
+
+  if (wall_flag) {
+    for (int i = 0; i < nlocal; i++) {
+      if (!(mask[i] & groupbit)) continue;
+      const double mi = rmass ? rmass[i] : mass[type[i]];
+      const double ri = radius[i];
+      for (int dim = 0; dim < 2; dim++) {
+        const double gaps[2] = {x[i][dim] - wall_lo[dim], wall_hi[dim] - x[i][dim]};
+        for (double gap : gaps) {
+          if (gap >= ri) continue;
+          const double delta = ri - gap;
+          const double vn = v[i][dim];
+          const double vt2 = v[i][0] * v[i][0] + v[i][1] * v[i][1] + v[i][2] * v[i][2] - vn * vn;
+          local[1] += 0.5 * wall_kn * delta * delta;
+          local[3] += mi * (wall_gamman * vn * vn + wall_gammat * (vt2 > 0.0 ? vt2 : 0.0));
+          local[5] += 1.0;
+          if (ri > 0.0 && delta / ri > local[6]) local[6] = delta / ri;
+        }
+      }
+    }
+  }
+
+  MPI_Allreduce(local, vector, NVALUES - 1, MPI_DOUBLE, MPI_SUM, world);
+  MPI_Allreduce(&local[6], &vector[6], 1, MPI_DOUBLE, MPI_MAX, world);
+  computed_step = update->ntimestep;
+}
+
+double ComputeSelfPropContacts::compute_scalar()
+{
+  invoked_scalar = update->ntimestep;
+  tally();
+  scalar = vector[0] + vector[1];
+  return scalar;
+}
+
+void ComputeSelfPropContacts::compute_vector()
+{
+  tally();
+}

@@ -1,0 +1,159 @@
+"""From a scene to a LAMMPS deck: data file, input script and scene.json.
+
+Templates are Jinja2 with layered loaders: a user directory (if given) is searched
+before the packaged ``selfprop/templates``, so a user template can extend
+``deck.lmp.j2`` and override single blocks.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jinja2
+
+from selfprop import __version__
+from selfprop.initial import make_state, write_data_file
+from selfprop.mapping import LammpsParams, to_lammps
+from selfprop.scene import Scene
+
+DECK_NAME = "in.lmp"
+DATA_NAME = "data.lmp"
+SCENE_JSON = "scene.json"
+DUMP_NAME = "dump.lammpstrj"
+LOG_NAME = "log.lammps"
+TEMPLATE = "deck.lmp.j2"
+
+
+def _g(x: Any) -> str:
+    """Shortest text that reads back as the same number."""
+    if isinstance(x, bool):
+        return str(int(x))
+    if isinstance(x, int):
+        return str(x)
+    return repr(float(x))
+
+
+def environment(template_dirs: list[Path] | None = None) -> jinja2.Environment:
+    loaders: list[jinja2.BaseLoader] = [jinja2.FileSystemLoader([str(d) for d in template_dirs or []])]
+    import selfprop.templates
+
+    loaders.append(jinja2.FileSystemLoader(str(Path(selfprop.templates.__file__).parent)))
+    env = jinja2.Environment(
+        loader=jinja2.ChoiceLoader(loaders),
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+        undefined=jinja2.StrictUndefined,
+        autoescape=False,
+    )
+    env.filters["g"] = _g
+    return env
+
+
+def neighbor_skin(scene: Scene) -> float:
+    """Skin of the neighbour list: 0.3 disk diameters (see docs/benchmarks.md)."""
+    return 0.3 * 2.0 * scene.disks.R
+
+
+def render_deck(
+    scene: Scene, params: LammpsParams | None = None, *, template_dirs: list[Path] | None = None,
+    restart_file: str | None = None, n_steps: int | None = None, upto: bool = False,
+    template: str = TEMPLATE,
+) -> str:
+    """The LAMMPS input script of a scene, as text."""
+    p = params or to_lammps(scene)
+    env = environment(template_dirs)
+    ctx = {
+        "s": scene,
+        "p": p,
+        "version": __version__,
+        "identity": scene.identity(),
+        "deck_name": DECK_NAME,
+        "data_file": DATA_NAME,
+        "dump_file": DUMP_NAME,
+        "restart_file": restart_file,
+        "tangential": scene.contact.gs > 0,
+        "drive": scene.drive.a > 0,
+        "skin": neighbor_skin(scene),
+        "xc": 0.5 * (p.xlo + p.xhi),
+        "yc": 0.5 * (p.ylo + p.yhi),
+        "n_steps": n_steps if n_steps is not None else p.n_equil + p.n_measure,
+        "upto": upto,
+    }
+    text = env.get_template(template).render(**ctx)
+    # collapse the blank lines left by blocks that are switched off
+    out: list[str] = []
+    for line in text.splitlines():
+        if line.strip() == "" and (not out or out[-1] == ""):
+            continue
+        out.append(line.rstrip())
+    return "\n".join(out).strip() + "\n"
+
+
+@dataclass(frozen=True)
+class Deck:
+    directory: Path
+    scene: Scene
+    params: LammpsParams
+
+    @property
+    def input(self) -> Path:
+        return self.directory / DECK_NAME
+
+    @property
+    def log(self) -> Path:
+        return self.directory / LOG_NAME
+
+
+def provenance() -> dict[str, str]:
+    from importlib import metadata
+
+    def version(dist: str) -> str:
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    return {
+        "selfprop": __version__,
+        "lammps": version("lammps"),
+        "plugin": f"selfpropplugin.so from selfprop {__version__}",
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+    }
+
+
+def write_deck(
+    scene: Scene, directory: str | Path, *, template_dirs: list[Path] | None = None, command: str | None = None,
+) -> Deck:
+    """Write DIR/in.lmp, DIR/data.lmp and DIR/scene.json; return the Deck."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    if not os.access(d, os.W_OK):
+        raise PermissionError(f"output directory {d} is not writable: choose another with -o")
+    params = to_lammps(scene)
+    state = make_state(scene)
+    write_data_file(d / DATA_NAME, state, params, f"selfprop scene {scene.name} ({scene.identity()})")
+    text = render_deck(scene, params, template_dirs=template_dirs)
+    _atomic_write(d / DECK_NAME, text)
+    info = {
+        "scene": scene.to_dict(),
+        "identity": scene.identity(),
+        "derived": {**params.to_dict(), "C": scene.C, "init": scene.init},
+        "versions": provenance(),
+        "reproduce": command or f"cd {d} && lmp -in {DECK_NAME}",
+    }
+    _atomic_write(d / SCENE_JSON, json.dumps(info, indent=2, default=str) + "\n")
+    return Deck(d, scene, params)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)

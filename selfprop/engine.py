@@ -1,0 +1,189 @@
+"""Running LAMMPS: the wheel's ``lmp`` (optionally under the wheel's ``mpirun``) or
+the Python ``lammps`` module in-process; reading thermo output back.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import subprocess
+import sys
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from selfprop.errors import RunError
+
+#: thermo keywords of the deck (templates/deck.lmp.j2) and the names of their columns
+THERMO_COLUMNS = {
+    "Step": "step",
+    "Time": "time",
+    "c_ke": "KE",
+    "v_E_el": "E_el",
+    "v_E": "E",
+    "v_M": "M",
+    "v_order": "order",
+    "v_P_in": "P_in",
+    "v_P_diss": "P_diss",
+    "f_power[1]": "P_in_avg",
+    "f_power[2]": "P_diss_avg",
+    "c_contacts[5]": "n_contacts",
+    "c_contacts[6]": "n_wall_contacts",
+    "v_max_overlap": "max_overlap",
+}
+
+
+def _venv_bin(name: str) -> str:
+    """A console script of the environment selfprop runs in (lmp, mpirun)."""
+    cand = Path(sys.executable).parent / name
+    if cand.exists():
+        return str(cand)
+    found = shutil.which(name)
+    if found is None:
+        raise RunError(f"cannot find '{name}': install selfprop with its lammps[mpi] dependency")
+    return found
+
+
+def lmp_command(np_ranks: int = 1) -> list[str]:
+    lmp = _venv_bin("lmp")
+    if np_ranks <= 1:
+        return [lmp]
+    return [_venv_bin("mpirun"), "-np", str(np_ranks), lmp]
+
+
+def run_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("OMP_NUM_THREADS", "1")
+    return env
+
+
+def run_lmp(directory: Path, deck: str = "in.lmp", *, np_ranks: int = 1, log: str = "log.lammps",
+            timeout: float | None = None) -> None:
+    """Run ``lmp -in deck`` in directory; a failure raises RunError with LAMMPS's message."""
+    cmd = [*lmp_command(np_ranks), "-in", deck, "-log", log, "-screen", "none"]
+    proc = subprocess.run(cmd, cwd=directory, env=run_env(), capture_output=True, text=True, timeout=timeout)
+    if proc.returncode != 0:
+        raise RunError(f"LAMMPS failed: {lammps_error(directory / log, proc.stdout + proc.stderr)}", directory)
+
+
+def lammps_error(log: Path, fallback: str = "") -> str:
+    """The ERROR line LAMMPS wrote (and the input line that caused it)."""
+    text = log.read_text(errors="replace") if log.exists() else ""
+    for source in (text, fallback):
+        lines = source.splitlines()
+        for i, line in enumerate(lines):
+            if "ERROR" in line:
+                extra = [ln.strip() for ln in lines[i + 1 : i + 2] if ln.startswith("Last input line")]
+                return " ".join([line.strip(), *extra])
+    tail = (fallback or text).strip().splitlines()[-3:]
+    return " | ".join(tail) or "no error message (crashed?)"
+
+
+def parse_log(path: str | Path) -> pd.DataFrame:
+    """Thermo output of every run in a LAMMPS log, as one table.
+
+    Works on any log: columns are named by the thermo header, and those of
+    selfprop decks are renamed by THERMO_COLUMNS. Rows repeated at the boundary of
+    consecutive runs (the last step of one is the first of the next) are kept once.
+    """
+    p = Path(path)
+    try:
+        lines = p.read_text(errors="replace").splitlines()
+    except OSError as exc:
+        raise RunError(f"cannot read log {p}: {exc.strerror}") from None
+    blocks: list[pd.DataFrame] = []
+    header: list[str] | None = None
+    rows: list[list[float]] = []
+
+    def flush() -> None:
+        if header and rows:
+            blocks.append(pd.DataFrame(rows, columns=header))
+
+    for line in lines:
+        parts = line.split()
+        if parts and parts[0] == "Step" and len(parts) > 1:
+            flush()
+            header, rows = parts, []
+            continue
+        if header is None:
+            continue
+        if line.startswith("Loop time"):
+            flush()
+            header, rows = None, []
+            continue
+        if len(parts) != len(header):
+            continue
+        try:
+            rows.append([float(x) for x in parts])
+        except ValueError:
+            continue
+    flush()
+    if not blocks:
+        raise RunError(f"no thermo output in {p}")
+    df = pd.concat(blocks, ignore_index=True)
+    df = df.rename(columns=THERMO_COLUMNS)
+    if "step" in df:
+        df = df.drop_duplicates(subset="step", keep="last").reset_index(drop=True)
+        df["step"] = df["step"].astype(np.int64)
+    return df
+
+
+# ------------------------------------------------------------------ in-process
+_MPI_LOADED = False
+
+
+def _load_mpi() -> None:
+    """liblammps links libmpi.so.12 from the mpich wheel, which is not on the loader's path."""
+    global _MPI_LOADED
+    if _MPI_LOADED:
+        return
+    files = metadata.files("mpich") or []
+    libs = [f for f in files if str(f).endswith("libmpi.so.12")]
+    if libs:
+        ctypes.CDLL(str(libs[0].locate()), mode=ctypes.RTLD_GLOBAL)
+    _MPI_LOADED = True
+
+
+def open_lammps(log: str | Path | None = None, screen: bool = False) -> Any:
+    """A ``lammps.lammps`` instance with selfprop's plugin loaded (through its entry point)."""
+    _load_mpi()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import lammps
+
+    args = ["-log", str(log) if log else "none"]
+    if not screen:
+        args += ["-screen", "none"]
+    return lammps.lammps(cmdargs=args)
+
+
+def run_inprocess(directory: Path, deck: str = "in.lmp", *, log: str = "log.lammps",
+                  callback: Any = None) -> None:
+    """Run a deck through the Python module; ``callback(lmp)`` is called before the run
+    commands, e.g. to attach a fix external callback."""
+    text = (directory / deck).read_text()
+    cwd = os.getcwd()
+    os.chdir(directory)
+    lmp = None
+    try:
+        lmp = open_lammps(log=log)
+        head, run_lines = _split_run(text)
+        lmp.commands_string(head)
+        if callback is not None:
+            callback(lmp)
+        lmp.commands_string(run_lines)
+    except Exception as exc:
+        raise RunError(f"LAMMPS failed: {lammps_error(directory / log, str(exc))}", directory) from exc
+    finally:
+        if lmp is not None:
+            lmp.close()
+        os.chdir(cwd)
+
+
+def _split_run(text: str) -> tuple[str, str]:
+    lines = text.splitlines()
+    first = next((i for i, ln in enumerate(lines) if ln.split()[:1] in (["timestep"], ["run"])), len(lines))
+    return "\n".join(lines[:first]), "\n".join(lines[first:])

@@ -1,0 +1,458 @@
+"""Scenes: the study's parameters as a TOML file and a typed, validated object.
+
+A scene says what is simulated in the paper's words (box side L, packing fraction C,
+stiffness Y, dissipation gamma, force factor a, ...). Everything LAMMPS needs is
+derived from it in :mod:`selfprop.mapping`. Validation happens here, before any
+LAMMPS process starts; each failure is a :class:`~selfprop.errors.SceneError` whose
+one-line message names the key, the value and the fix.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from selfprop.errors import SceneError
+
+#: LAMMPS accepts random seeds in 1..900000000
+SEED_MAX = 900_000_000
+
+#: Packing fractions each initial-state generator reaches. RSA saturates near 0.547
+#: for disks, but the approach to saturation is algebraically slow, so RSA is
+#: offered up to RSA_MAX_C; auto switches to the square lattice at AUTO_LATTICE_C.
+RSA_SATURATION_C = 0.547
+RSA_MAX_C = 0.52
+AUTO_LATTICE_C = 0.5
+SQUARE_MAX_C = math.pi / 4
+TRIANGULAR_MAX_C = math.pi / (2 * math.sqrt(3))
+
+#: dt may not exceed tc / DT_MIN_FRACTION (tc: the undamped binary contact time)
+DT_MIN_FRACTION = 5.0
+#: default time step: tc / DEFAULT_DT_FRACTION (justified by `selfprop accuracy`)
+DEFAULT_DT_FRACTION = 50.0
+#: the fastest dashpot decay rate (2*gamma for a pair) must be resolved: 2*gamma*dt <= this
+MAX_DAMPING_STEP = 0.5
+
+WALLS = ("dissipative", "elastic", "periodic")
+INITS = ("auto", "rsa", "square", "triangular", "explicit")
+INIT_VELOCITIES = ("random", "rest", "uniform")
+DRIVERS = ("selfprop", "propel_self", "addforce", "python_callback")
+INTEGRATORS = ("verlet", "gear3")
+REST_MODES = ("none", "random")
+DUMP_FIELDS = ("id", "type", "radius", "mass", "x", "y", "z", "vx", "vy", "vz", "fx", "fy", "fz")
+
+
+def _fields(cls: type) -> list[str]:
+    return list(cls.__dataclass_fields__)
+
+
+@dataclass
+class Box:
+    L: float | None = None
+    Lx: float | None = None
+    Ly: float | None = None
+    walls: str = "dissipative"
+
+    @property
+    def lx(self) -> float:
+        return float(self.Lx if self.Lx is not None else self.L)  # type: ignore[arg-type]
+
+    @property
+    def ly(self) -> float:
+        return float(self.Ly if self.Ly is not None else self.L)  # type: ignore[arg-type]
+
+    @property
+    def area(self) -> float:
+        return self.lx * self.ly
+
+
+@dataclass
+class Disks:
+    N: int | None = None
+    C: float | None = None
+    R: float = 0.5
+    m: float = 1.0
+    init: str = "auto"
+    seed: int = 1
+    init_velocity: str = "random"
+    init_speed: float = 1.0
+    positions: list[list[float]] | None = None
+    velocities: list[list[float]] | None = None
+
+
+@dataclass
+class Contact:
+    Y: float = 1.0e5
+    gamma: float | None = 1.0
+    gamma_n: float | None = None
+    gamma_s: float | None = None
+    allow_overdamped: bool = False
+
+    @property
+    def gn(self) -> float:
+        return float(self.gamma_n if self.gamma_n is not None else self.gamma)  # type: ignore[arg-type]
+
+    @property
+    def gs(self) -> float:
+        return float(self.gamma_s if self.gamma_s is not None else self.gamma)  # type: ignore[arg-type]
+
+
+@dataclass
+class Drive:
+    a: float = 1.0
+    driver: str = "selfprop"
+    vmin: float = 1.0e-7
+    rest: str = "none"
+
+
+@dataclass
+class Run:
+    dt: float | str = f"tc/{DEFAULT_DT_FRACTION:g}"
+    t_equil: float = 10.0
+    t_measure: float = 20.0
+    thermo_every: int = 100
+    sample_every: int = 10
+    integrator: str = "verlet"
+    overlap_limit: float = 0.5
+    allow_large_dt: bool = False
+
+
+@dataclass
+class Output:
+    dump_every: int = 0
+    dump_fields: list[str] = field(
+        default_factory=lambda: ["id", "radius", "x", "y", "z", "vx", "vy", "vz"]
+    )
+    restart_every: int = 0
+
+
+SECTIONS: dict[str, type] = {
+    "box": Box,
+    "disks": Disks,
+    "contact": Contact,
+    "drive": Drive,
+    "run": Run,
+    "output": Output,
+}
+
+
+@dataclass
+class Scene:
+    box: Box = field(default_factory=Box)
+    disks: Disks = field(default_factory=Disks)
+    contact: Contact = field(default_factory=Contact)
+    drive: Drive = field(default_factory=Drive)
+    run: Run = field(default_factory=Run)
+    output: Output = field(default_factory=Output)
+    name: str = "scene"
+
+    # ----------------------------------------------------------------- derived
+    @property
+    def N(self) -> int:
+        if self.disks.N is not None:
+            return int(self.disks.N)
+        assert self.disks.C is not None
+        return max(1, round(self.disks.C * self.box.area / (math.pi * self.disks.R**2)))
+
+    @property
+    def C(self) -> float:
+        return self.N * math.pi * self.disks.R**2 / self.box.area
+
+    @property
+    def init(self) -> str:
+        if self.disks.init != "auto":
+            return self.disks.init
+        if self.disks.positions is not None:
+            return "explicit"
+        return "rsa" if self.C < AUTO_LATTICE_C else "square"
+
+    # ------------------------------------------------------------- conversion
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        return d
+
+    def with_updates(self, updates: dict[str, Any]) -> Scene:
+        """A copy with dotted keys replaced, e.g. ``{"contact.gamma": 3.0}``; validated."""
+        data = self.to_dict()
+        for key, value in updates.items():
+            set_dotted(data, key, value)
+        return scene_from_dict(data)
+
+    def identity(self) -> str:
+        """Hash of the full scene (seed included): the name of its run directory."""
+        blob = json.dumps(self.to_dict(), sort_keys=True, default=str).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
+    """Set ``section.key`` in a scene dict, refusing names that are no scene key."""
+    parts = key.split(".")
+    if len(parts) != 2 or parts[0] not in SECTIONS:
+        raise SceneError(
+            key, value, "is not a scene key",
+            f"use section.key with a section among {', '.join(SECTIONS)}",
+        )
+    section, name = parts
+    valid = _fields(SECTIONS[section])
+    if name not in valid:
+        raise SceneError(key, value, "is not a scene key", f"valid [{section}] keys: {', '.join(valid)}")
+    data.setdefault(section, {})[name] = value
+
+
+# --------------------------------------------------------------------- loading
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a scene TOML file."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise SceneError("scene file", str(p), "does not exist", "give the path of a scene TOML file") from None
+    except OSError as exc:
+        raise SceneError("scene file", str(p), f"cannot be read ({exc.strerror})", "check its permissions") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError("scene file", str(p), f"is not valid TOML ({exc})", "fix the syntax at that line") from None
+    data.setdefault("name", p.stem)
+    return scene_from_dict(data)
+
+
+def scene_from_dict(data: dict[str, Any]) -> Scene:
+    data = copy.deepcopy(data)
+    name = data.pop("name", "scene")
+    if not isinstance(name, str):
+        raise SceneError("name", name, "must be a string", 'write name = "my_scene"')
+    unknown = [k for k in data if k not in SECTIONS]
+    if unknown:
+        raise SceneError(
+            unknown[0], data[unknown[0]], "is not a scene section",
+            f"valid sections: {', '.join(f'[{s}]' for s in SECTIONS)}",
+        )
+    parts: dict[str, Any] = {}
+    for section, cls in SECTIONS.items():
+        raw = data.get(section, {})
+        if not isinstance(raw, dict):
+            raise SceneError(section, raw, "must be a table", f"write [{section}] followed by key = value lines")
+        valid = _fields(cls)
+        for key in raw:
+            if key not in valid:
+                raise SceneError(
+                    f"{section}.{key}", raw[key], "is not a scene key",
+                    f"valid [{section}] keys: {', '.join(valid)}",
+                )
+        parts[section] = cls(**raw)
+    # gamma_n/gamma_s given without gamma: gamma is not used
+    c = parts["contact"]
+    if c.gamma_n is not None and c.gamma_s is not None and "gamma" not in data.get("contact", {}):
+        c.gamma = None
+    scene = Scene(name=name, **parts)
+    validate(scene)
+    return scene
+
+
+# ------------------------------------------------------------------ validation
+def _number(key: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise SceneError(key, value, "must be a number", f"write {key.split('.')[-1]} = 1.0")
+    v = float(value)
+    if not math.isfinite(v):
+        raise SceneError(key, value, "must be finite", "give a finite number")
+    if positive and v <= 0:
+        raise SceneError(key, value, "must be > 0", "give a positive value")
+    if nonneg and v < 0:
+        raise SceneError(key, value, "must be >= 0", "give zero or a positive value")
+    return v
+
+
+def _integer(key: str, value: Any, *, minimum: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise SceneError(key, value, "must be an integer", f"write {key.split('.')[-1]} = 100")
+    if minimum is not None and value < minimum:
+        raise SceneError(key, value, f"must be >= {minimum}", f"give an integer of at least {minimum}")
+    return int(value)
+
+
+def _choice(key: str, value: Any, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise SceneError(key, value, "is not allowed", f"use one of: {', '.join(choices)}")
+    return str(value)
+
+
+def _flag(key: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise SceneError(key, value, "must be true or false", f"write {key.split('.')[-1]} = true")
+    return value
+
+
+def tc_undamped(Y: float) -> float:
+    """Undamped binary contact time pi/sqrt(2Y): the scale of every dt rule."""
+    return math.pi / math.sqrt(2.0 * Y)
+
+
+def resolve_dt(scene: Scene) -> float:
+    """The time step as a number; ``"tc/K"`` means K steps per undamped contact time."""
+    dt = scene.run.dt
+    tc = tc_undamped(scene.contact.Y)
+    if isinstance(dt, str):
+        text = dt.replace(" ", "")
+        if not text.startswith("tc/"):
+            raise SceneError("run.dt", dt, "is neither a number nor 'tc/K'", 'write dt = 1e-4 or dt = "tc/50"')
+        try:
+            k = float(text[3:])
+        except ValueError:
+            raise SceneError("run.dt", dt, "has no number after tc/", 'write dt = "tc/50"') from None
+        if not math.isfinite(k) or k <= 0:
+            raise SceneError("run.dt", dt, "needs a positive number after tc/", 'write dt = "tc/50"')
+        return tc / k
+    return _number("run.dt", dt, positive=True)
+
+
+def validate(scene: Scene) -> None:
+    """Check every value; raise SceneError on the first that cannot be simulated."""
+    b, d, c, dr, r, o = scene.box, scene.disks, scene.contact, scene.drive, scene.run, scene.output
+
+    # box
+    _choice("box.walls", b.walls, WALLS)
+    if b.L is not None and (b.Lx is not None or b.Ly is not None):
+        raise SceneError("box.L", b.L, "is given together with Lx/Ly", "give either L or both Lx and Ly")
+    if b.L is None and (b.Lx is None or b.Ly is None):
+        raise SceneError("box.L", None, "is missing", "give L (square box) or both Lx and Ly")
+    for key in ("L", "Lx", "Ly"):
+        val = getattr(b, key)
+        if val is not None:
+            _number(f"box.{key}", val, positive=True)
+
+    # disks
+    R = _number("disks.R", d.R, positive=True)
+    _number("disks.m", d.m, positive=True)
+    for key, side in (("Lx", b.lx), ("Ly", b.ly)):
+        if side < 2 * R:
+            raise SceneError(
+                f"box.{key if b.L is None else 'L'}", side, f"is below a disk diameter 2R = {2 * R:g}",
+                "make the box larger than one disk",
+            )
+    init = _choice("disks.init", d.init, INITS)
+    _choice("disks.init_velocity", d.init_velocity, INIT_VELOCITIES)
+    _number("disks.init_speed", d.init_speed, positive=True)
+    seed = _integer("disks.seed", d.seed)
+    if not 1 <= seed <= SEED_MAX:
+        raise SceneError("disks.seed", seed, f"is outside LAMMPS's seed range 1..{SEED_MAX}", "pick a seed in that range")
+
+    if d.positions is not None:
+        if not isinstance(d.positions, list) or not all(
+            isinstance(p, list) and len(p) == 2 and all(isinstance(x, int | float) for x in p)
+            for p in d.positions
+        ):
+            raise SceneError("disks.positions", d.positions, "must be a list of [x, y] pairs", "write positions = [[1.0, 2.0], ...]")
+        if d.N is not None and d.N != len(d.positions):
+            raise SceneError("disks.N", d.N, f"disagrees with the {len(d.positions)} positions given", "drop N or make it match")
+        if d.N is None:
+            d.N = len(d.positions)
+    if init == "explicit" and d.positions is None:
+        raise SceneError("disks.init", init, "needs positions", "give [disks] positions = [[x, y], ...]")
+    if d.velocities is not None:
+        if d.positions is None:
+            raise SceneError("disks.velocities", "...", "needs explicit positions", "give positions as well, or drop velocities")
+        if len(d.velocities) != len(d.positions) or not all(
+            isinstance(v, list) and len(v) == 2 and all(isinstance(x, int | float) for x in v) for v in d.velocities
+        ):
+            raise SceneError("disks.velocities", "...", "must be one [vx, vy] pair per position", "give as many velocities as positions")
+
+    if d.N is None and d.C is None:
+        raise SceneError("disks.N", None, "is missing, and so is C", "give N (number of disks) or C (packing fraction)")
+    if d.N is not None:
+        _integer("disks.N", d.N, minimum=1)
+    if d.C is not None:
+        C = _number("disks.C", d.C, positive=True)
+        if d.N is not None:
+            step = math.pi * R**2 / b.area
+            if abs(d.N * step - C) > 0.5 * step + 1e-12:
+                raise SceneError(
+                    "disks.N", d.N,
+                    f"disagrees with C = {C:g} in this box (C gives N = {round(C / step)})",
+                    "give only one of N and C",
+                )
+    C_eff = scene.C
+    limits = {
+        "rsa": (RSA_MAX_C, f"RSA saturates near {RSA_SATURATION_C} and slows down long before; "
+                f"offered up to C = {RSA_MAX_C}", 'use init = "square" or "triangular"'),
+        "square": (SQUARE_MAX_C, "a square lattice of disks cannot exceed pi/4 = 0.785", 'use init = "triangular"'),
+        "triangular": (TRIANGULAR_MAX_C, "a triangular lattice cannot exceed 0.907", "lower C"),
+        "explicit": (TRIANGULAR_MAX_C, "no packing of disks exceeds 0.907", "lower C"),
+    }
+    cmax, why, fix = limits[scene.init]
+    if C_eff > cmax:
+        key = "disks.C" if d.C is not None else "disks.N"
+        raise SceneError(key, d.C if d.C is not None else d.N,
+                         f"gives C = {C_eff:.4f} beyond what init = {scene.init!r} reaches ({why})", fix)
+
+    # contact
+    Y = _number("contact.Y", c.Y, positive=True)
+    if c.gamma is None and (c.gamma_n is None or c.gamma_s is None):
+        raise SceneError("contact.gamma", None, "is missing", "give gamma, or both gamma_n and gamma_s")
+    for key in ("gamma", "gamma_n", "gamma_s"):
+        val = getattr(c, key)
+        if val is not None:
+            _number(f"contact.{key}", val, nonneg=True)
+    _flag("contact.allow_overdamped", c.allow_overdamped)
+    gcrit = math.sqrt(2.0 * Y)
+    if c.gn >= gcrit and not c.allow_overdamped:
+        raise SceneError(
+            "contact.gamma_n" if c.gamma_n is not None else "contact.gamma", c.gn,
+            f"is at or above critical damping sqrt(2Y) = {gcrit:.4g}: disks would not bounce",
+            "lower gamma, raise Y, or set allow_overdamped = true",
+        )
+
+    # drive
+    _number("drive.a", dr.a, nonneg=True)
+    _choice("drive.driver", dr.driver, DRIVERS)
+    _number("drive.vmin", dr.vmin, nonneg=True)
+    _choice("drive.rest", dr.rest, REST_MODES)
+    if dr.rest == "random" and dr.driver != "selfprop":
+        raise SceneError("drive.rest", dr.rest, f"is only implemented by driver = 'selfprop', not {dr.driver!r}",
+                         'use driver = "selfprop" or rest = "none"')
+
+    # run
+    _flag("run.allow_large_dt", r.allow_large_dt)
+    dt = resolve_dt(scene)
+    tc = tc_undamped(Y)
+    if dt > tc / DT_MIN_FRACTION and not r.allow_large_dt:
+        raise SceneError(
+            "run.dt", r.dt, f"is {dt:.4g}, above tc/{DT_MIN_FRACTION:g} = {tc / DT_MIN_FRACTION:.4g} "
+            f"(tc = pi/sqrt(2Y) = {tc:.4g})",
+            f'use a smaller dt such as "tc/{DEFAULT_DT_FRACTION:g}" (or a smaller Y: softer disks, longer contacts)',
+        )
+    if 2.0 * c.gn * dt > MAX_DAMPING_STEP and not r.allow_large_dt:
+        raise SceneError(
+            "run.dt", r.dt, f"is {dt:.4g}, so 2*gamma_n*dt = {2 * c.gn * dt:.3g} exceeds {MAX_DAMPING_STEP} "
+            "(the dashpot decay time is not resolved)",
+            f"use dt <= {MAX_DAMPING_STEP / (2 * c.gn):.4g}",
+        )
+    _number("run.t_equil", r.t_equil, nonneg=True)
+    _number("run.t_measure", r.t_measure, nonneg=True)
+    if r.t_equil + r.t_measure <= 0:
+        raise SceneError("run.t_measure", r.t_measure, "leaves nothing to run", "give t_equil + t_measure > 0")
+    _integer("run.thermo_every", r.thermo_every, minimum=1)
+    _integer("run.sample_every", r.sample_every, minimum=1)
+    if r.thermo_every % r.sample_every:
+        raise SceneError("run.sample_every", r.sample_every,
+                         f"does not divide thermo_every = {r.thermo_every}", "pick a divisor of thermo_every")
+    _choice("run.integrator", r.integrator, INTEGRATORS)
+    ov = _number("run.overlap_limit", r.overlap_limit, positive=True)
+    if ov >= 1.0:
+        raise SceneError("run.overlap_limit", ov, "must be below 1 (an overlap of R puts a centre on the rim)", "use e.g. 0.5")
+
+    # output
+    _integer("output.dump_every", o.dump_every, minimum=0)
+    _integer("output.restart_every", o.restart_every, minimum=0)
+    if not isinstance(o.dump_fields, list) or not o.dump_fields:
+        raise SceneError("output.dump_fields", o.dump_fields, "must be a non-empty list", 'write dump_fields = ["id", "x", "y", "z", "vx", "vy", "vz"]')
+    for f in o.dump_fields:
+        if f not in DUMP_FIELDS:
+            raise SceneError("output.dump_fields", f, "is not a dump field", f"use among: {', '.join(DUMP_FIELDS)}")
