@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml setup.py fix_selfprop/*.cpp fix_selfprop/*.h
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/selfprop run examples/gas.toml -o runs/demo
+	$(BIN)/selfprop reproduce --quick -o reproduction
 
 test: $(STAMP)
 	$(BIN)/pytest -q

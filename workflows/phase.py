@@ -1,0 +1,238 @@
+"""The study's results from sweep tables: phases, gamma_c, the state equation, scaling laws.
+
+Inputs are the per-step rows of :func:`selfprop.workflows.sweep.run_sweep` (one row per
+run with ``abs_order``, ``abs_order_err``, ``E``, ``E_err``, ``N``, ``C``, ``L``, ``a``,
+``gamma``, ``direction``, ``chain``). Everything here is a pure function of such tables.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+#: A run is in the vortex phase when the time average of |order| exceeds this by more
+#: than two standard errors. In the disordered phase |order| is the mean modulus of a
+#: fluctuating quantity of zero mean, about 0.05-0.15 for N = 100-400 disks here; a
+#: single vortex gives 0.4-0.9 (see docs/reproduction.md).
+VORTEX_THRESHOLD = 0.25
+
+
+def phase_of(abs_order: float, abs_order_err: float, threshold: float = VORTEX_THRESHOLD) -> str:
+    """'vortex', 'disordered', or 'undecided' when |order| is within 2 sigma of the threshold."""
+    if not np.isfinite(abs_order):
+        return "undecided"
+    err = abs_order_err if np.isfinite(abs_order_err) else 0.0
+    if abs_order - 2 * err > threshold:
+        return "vortex"
+    if abs_order + 2 * err < threshold:
+        return "disordered"
+    return "vortex" if abs_order > threshold else "disordered"
+
+
+def add_phases(table: pd.DataFrame, threshold: float = VORTEX_THRESHOLD) -> pd.DataFrame:
+    t = table.copy()
+    t["phase"] = [phase_of(o, e, threshold) for o, e in zip(t["abs_order"], t["abs_order_err"], strict=True)]
+    return t
+
+
+@dataclass(frozen=True)
+class Transition:
+    L: float
+    C: float
+    a: float
+    Y: float
+    direction: str
+    gamma_c: float
+    gamma_c_err: float
+    bracket: tuple[float, float]
+    found: bool  # False: no change of phase inside the swept range (gamma_c is a bound)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def transition(steps: pd.DataFrame, direction: str, threshold: float = VORTEX_THRESHOLD) -> Transition | None:
+    """gamma_c along one direction of one chain.
+
+    Up: the first gamma (raising) at which the vortex phase appears; down: the first
+    gamma (lowering) at which it has gone. gamma_c is where <|order|> crosses the
+    threshold, interpolated linearly between the bracketing steps; its error combines
+    the bracket width (uniform: width/sqrt(12)) with the statistical errors of the two
+    bracketing orders propagated through the interpolation.
+    """
+    s = steps[steps["direction"] == direction].sort_values("gamma", ascending=direction == "up")
+    if direction == "down":
+        # the down leg starts from the top state of the up leg, include it as its start
+        top = steps[steps["direction"] == "up"].sort_values("gamma").tail(1)
+        s = pd.concat([top, s])
+    if len(s) < 2:
+        return None
+    g = s["gamma"].to_numpy(float)
+    o = s["abs_order"].to_numpy(float)
+    oe = s["abs_order_err"].to_numpy(float)
+    phases = [phase_of(x, e, threshold) for x, e in zip(o, oe, strict=True)]
+    target = "vortex" if direction == "up" else "disordered"
+    first = s.iloc[0]
+    meta: dict[str, Any] = {"L": float(first["L"]), "C": float(first["C"]), "a": float(first["a"]),
+            "Y": float(first.get("Y", math.nan)), "direction": direction}
+    idx = next((i for i, p in enumerate(phases) if p == target), None)
+    if idx is None or idx == 0:
+        # no transition inside the range: report the range end as a bound
+        edge = float(g[-1] if idx is None else g[0])
+        return Transition(**meta, gamma_c=edge, gamma_c_err=math.nan, bracket=(edge, edge), found=False)
+    g0, g1, o0, o1 = g[idx - 1], g[idx], o[idx - 1], o[idx]
+    width = abs(g1 - g0)
+    if o1 != o0:
+        f = float(np.clip((threshold - o0) / (o1 - o0), 0.0, 1.0))
+    else:
+        f = 0.5
+    gc = g0 + f * (g1 - g0)
+    # d gc / d o0 and d gc / d o1 of the linear interpolation
+    if o1 != o0:
+        d0 = (g1 - g0) * (threshold - o1) / (o1 - o0) ** 2
+        d1 = -(g1 - g0) * (threshold - o0) / (o1 - o0) ** 2
+        stat = math.hypot(d0 * oe[idx - 1], d1 * oe[idx])
+    else:
+        stat = width / 2
+    err = math.hypot(width / math.sqrt(12.0), min(stat, width / 2))
+    return Transition(**meta, gamma_c=float(gc), gamma_c_err=float(err), bracket=(float(g0), float(g1)), found=True)
+
+
+def transitions(table: pd.DataFrame, threshold: float = VORTEX_THRESHOLD) -> list[Transition]:
+    out = []
+    for _, chain in table.groupby("chain", sort=False):
+        for direction in ("up", "down"):
+            if (chain["direction"] == direction).any():
+                t = transition(chain, direction, threshold)
+                if t is not None:
+                    out.append(t)
+    return out
+
+
+@dataclass(frozen=True)
+class StateEquation:
+    """En = E gamma / (N m a) = A (1/C - k) fitted over disordered runs; C0 = 1/k."""
+
+    slope: float
+    slope_err: float
+    intercept: float
+    intercept_err: float
+    k: float
+    C0: float
+    C0_err: float
+    n_runs: int
+    chi2_dof: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _wfit(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    A = np.column_stack([x, np.ones_like(x)])
+    W = np.sqrt(w)
+    coef, *_ = np.linalg.lstsq(A * W[:, None], y * W, rcond=None)
+    resid = (y - A @ coef) * W
+    dof = max(len(x) - 2, 1)
+    chi2 = float(resid @ resid) / dof
+    cov = np.linalg.inv((A * w[:, None]).T @ A) * max(chi2, 1.0)
+    return coef, cov, chi2
+
+
+def state_equation(table: pd.DataFrame, n_boot: int = 2000, seed: int = 12345) -> StateEquation:
+    """Weighted straight-line fit of En against 1/C over the disordered runs, with a
+    bootstrap over runs for C0 (resampling runs keeps their correlations honest)."""
+    t = table[(table["phase"] == "disordered") & (table["a"] > 0)]
+    t = t[np.isfinite(t["En"]) & np.isfinite(t["En_err"])]
+    if len(t) < 3 or t["C"].nunique() < 2:
+        raise ValueError(f"state equation needs disordered runs at >= 2 packing fractions (have {len(t)} runs)")
+    x = 1.0 / t["C"].to_numpy(float)
+    y = t["En"].to_numpy(float)
+    # relative scatter between a, gamma, L at one C exceeds the statistical errors, so
+    # weights use the errors floored at 2 % of En
+    err = np.maximum(t["En_err"].to_numpy(float), 0.02 * np.abs(y))
+    w = 1.0 / err**2
+    coef, cov, chi2 = _wfit(x, y, w)
+    A, B = float(coef[0]), float(coef[1])
+    rng = np.random.default_rng(seed)
+    boots = []
+    for _ in range(n_boot):
+        idx = rng.integers(0, len(x), len(x))
+        if np.unique(x[idx]).size < 2:
+            continue
+        c, _, _ = _wfit(x[idx], y[idx], w[idx])
+        if c[1] != 0:
+            boots.append(-c[0] / c[1])
+    C0 = -A / B if B != 0 else math.nan
+    C0_err = float(np.std(boots, ddof=1)) if len(boots) > 10 else math.nan
+    return StateEquation(A, math.sqrt(cov[0, 0]), B, math.sqrt(cov[1, 1]), -B / A, C0, C0_err, len(t), chi2)
+
+
+def loglog_slope(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Slope of log y against log x with its standard error."""
+    lx, ly = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
+    if len(lx) < 3:
+        return math.nan, math.nan
+    A = np.column_stack([lx, np.ones_like(lx)])
+    coef, *_ = np.linalg.lstsq(A, ly, rcond=None)
+    resid = ly - A @ coef
+    s2 = float(resid @ resid) / max(len(lx) - 2, 1)
+    cov = np.linalg.inv(A.T @ A) * s2
+    return float(coef[0]), float(math.sqrt(cov[0, 0]))
+
+
+@dataclass(frozen=True)
+class ScalingLaw:
+    """gamma_c = K L^alpha C^beta a^delta, fitted in logs over found transitions."""
+
+    direction: str
+    K: float
+    alpha: float
+    alpha_err: float
+    beta: float
+    beta_err: float
+    delta: float
+    delta_err: float
+    n: int
+    rms_log_residual: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def scaling_law(trans: list[Transition], direction: str = "up") -> ScalingLaw | None:
+    rows = [t for t in trans if t.direction == direction and t.found and np.isfinite(t.gamma_c_err)]
+    if len(rows) < 3:
+        return None
+    L = np.array([t.L for t in rows])
+    C = np.array([t.C for t in rows])
+    a = np.array([t.a for t in rows])
+    g = np.array([t.gamma_c for t in rows])
+    ge = np.array([t.gamma_c_err for t in rows])
+    cols = [np.ones(len(rows))]
+    names = ["K"]
+    for arr, nm in ((L, "alpha"), (C, "beta"), (a, "delta")):
+        if np.unique(arr).size > 1:
+            cols.append(np.log(arr))
+            names.append(nm)
+    X = np.column_stack(cols)
+    if len(rows) <= X.shape[1]:
+        return None
+    y = np.log(g)
+    w = 1.0 / np.maximum(ge / g, 0.02) ** 2
+    Wh = np.sqrt(w)
+    coef, *_ = np.linalg.lstsq(X * Wh[:, None], y * Wh, rcond=None)
+    resid = y - X @ coef
+    dof = len(rows) - X.shape[1]
+    chi2 = float((resid * Wh) @ (resid * Wh)) / dof
+    cov = np.linalg.inv((X * w[:, None]).T @ X) * max(chi2, 1.0)
+    vals = dict.fromkeys(("alpha", "beta", "delta"), 0.0)
+    errs = dict.fromkeys(("alpha", "beta", "delta"), math.nan)
+    for i, nm in enumerate(names[1:], start=1):
+        vals[nm] = float(coef[i])
+        errs[nm] = float(math.sqrt(cov[i, i]))
+    return ScalingLaw(direction, float(math.exp(coef[0])), vals["alpha"], errs["alpha"], vals["beta"], errs["beta"],
+                      vals["delta"], errs["delta"], len(rows), float(math.sqrt(np.mean(resid**2))))

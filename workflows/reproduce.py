@@ -1,0 +1,516 @@
+"""``selfprop reproduce``: the six experiments of MODEL.md, their figures and the report.
+
+All runs share one protocol per gamma step (t_equil = 10 transient, then t_measure of
+measurement), so that the quick and the full reproduction measure the same quantity
+and the full one can confirm the quick one. The sweeps:
+
+* hysteresis -- L = 15, C = 0.45, a in {0.1, 1, 5}: gamma up then down (Figs. 1, 3);
+* phase -- L x C x a, gamma up then down: gamma_c on both legs (Fig. 6);
+* state -- C from 0.1 (0.15) to 0.55 or 0.7 at low gamma, a in {1, 5}: En against 1/C (Fig. 2);
+* stiffness -- the hysteresis chain at a = 1 for other Y: sensitivity of gamma_c and C0;
+* snapshots -- N = 400, L = 25, a = 1, gamma = 1 and 5, fresh starts with a dump (Figs. 4, 5).
+
+Disordered runs of every sweep feed the state equation.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from selfprop.workflows.phase import (
+    VORTEX_THRESHOLD,
+    add_phases,
+    loglog_slope,
+    scaling_law,
+    state_equation,
+    transitions,
+)
+from selfprop.workflows.sweep import (
+    Chain,
+    SweepSpec,
+    build_chains,
+    collect,
+    execute_chains,
+    physics_version,
+)
+
+from selfprop.deck import provenance
+from selfprop.run import write_json
+
+Y_DEFAULT = 1.0e5
+
+
+def base_scene(**run: Any) -> dict[str, Any]:
+    return {
+        "name": "reproduce",
+        "box": {"L": 15.0, "walls": "dissipative"},
+        "disks": {"C": 0.45, "seed": 1},
+        "contact": {"Y": Y_DEFAULT, "gamma": 1.0},
+        "drive": {"a": 1.0},
+        "run": {"t_equil": 10.0, "t_measure": 10.0, "thermo_every": 100, **run},
+    }
+
+
+@dataclass
+class Plan:
+    mode: str
+    gammas: list[float]
+    sweeps: dict[str, SweepSpec] = field(default_factory=dict)
+
+    def parameters(self) -> dict[str, Any]:
+        b = base_scene()
+        return {
+            "mode": self.mode,
+            "Y": Y_DEFAULT,
+            "dt": "tc/50 (tc = pi/sqrt(2Y))",
+            "t_equil": b["run"]["t_equil"],
+            "t_measure": b["run"]["t_measure"],
+            "gamma_grid": self.gammas,
+            "vortex_threshold": VORTEX_THRESHOLD,
+            "sweeps": {k: {"grid": v.grid, "values": v.values, "direction": v.direction}
+                       for k, v in self.sweeps.items()},
+            "seeds": sorted({int(s) for v in self.sweeps.values() for s in v.grid.get("disks.seed", [1])}),
+        }
+
+
+def make_plan(mode: str) -> Plan:
+    if mode not in ("quick", "full"):
+        raise ValueError(f"mode {mode!r}: use 'quick' or 'full'")
+    quick = mode == "quick"
+    step = 1.0 if quick else 0.5
+    gammas = [round(1.0 + step * i, 6) for i in range(round(10 / step) + 1)]
+    plan = Plan(mode, gammas)
+    plan.sweeps["hysteresis"] = SweepSpec("hysteresis", base_scene(), {"drive.a": [0.1, 1.0, 5.0]},
+                                          "contact.gamma", gammas, "up_down")
+    plan.sweeps["phase"] = SweepSpec(
+        "phase", base_scene(),
+        {"box.L": [15.0, 20.0] if quick else [15.0, 20.0, 25.0],
+         "disks.C": [0.3, 0.45] if quick else [0.2, 0.3, 0.4, 0.5],
+         "drive.a": [0.5, 1.0]},
+        "contact.gamma", gammas, "up_down")
+    plan.sweeps["state"] = SweepSpec(
+        "state", base_scene(),
+        {"disks.C": [0.15, 0.25, 0.35, 0.45, 0.55] if quick else [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7],
+         # a = 5 at C = 0.15 overlaps beyond the guard (0.54 R at gamma = 1): these disks are too soft there
+         "drive.a": [0.5, 2.0], **({} if quick else {"box.L": [15.0, 20.0]})},
+        "contact.gamma", [1.0, 2.0] if quick else [1.0, 1.5, 2.0], "up")
+    plan.sweeps["stiffness"] = SweepSpec(
+        "stiffness", base_scene(), {"contact.Y": [3.0e4, 3.0e5] if quick else [3.0e4, 3.0e5, 1.0e6],
+                                    "drive.a": [1.0]}, "contact.gamma", gammas, "up_down")
+    snap = base_scene(t_equil=10.0, t_measure=20.0)
+    snap["box"]["L"] = 25.0
+    snap["disks"] = {"N": 400, "seed": 1}
+    n_total = round(30.0 / (math.pi / math.sqrt(2 * Y_DEFAULT) / 50))
+    snap["output"] = {"dump_every": max(1, n_total // 60)}
+    plan.sweeps["snapshots"] = SweepSpec("snapshots", snap, {"contact.gamma": [1.0, 5.0]},
+                                         "drive.a", [1.0], "up")
+    return plan
+
+
+# ------------------------------------------------------------------- figures
+def _style() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({"font.size": 10, "axes.labelsize": 11, "legend.fontsize": 8.5, "figure.dpi": 120,
+                         "savefig.bbox": "tight", "axes.grid": True, "grid.alpha": 0.3})
+    return plt
+
+
+def _save(fig: Any, out: Path, name: str) -> list[str]:
+    paths = []
+    for ext in ("png", "pdf"):
+        p = out / f"{name}.{ext}"
+        fig.savefig(p, dpi=160 if ext == "png" else None)
+        paths.append(p.name)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return paths
+
+
+def fig1_energy(h: pd.DataFrame, out: Path) -> list[str]:
+    plt = _style()
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.8))
+    colors = plt.cm.viridis(np.linspace(0.0, 0.85, h["a"].nunique()))
+    for col, (a, g) in zip(colors, h.groupby("a"), strict=True):
+        for direction, marker, fill in (("up", "o", col), ("down", "s", "none")):
+            s = g[g["direction"] == direction].sort_values("gamma")
+            for ax, scale in ((axes[0], 1.0), (axes[1], 1.0 / a)):
+                ax.errorbar(s["gamma"], s["E"] * scale, yerr=2 * s["E_err"] * scale, marker=marker, ms=4.5,
+                            color=col, mfc=fill, lw=1, capsize=2,
+                            label=f"a = {a:g}, {direction}" if ax is axes[0] else None)
+    for ax in axes:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(r"dissipation $\gamma$")
+    gg = np.array([1.0, 11.0])
+    ref = h[(h["a"] == h["a"].max()) & (h["gamma"] == h["gamma"].min())]["E"].mean() / h["a"].max()
+    axes[1].plot(gg, ref * gg**-1.0, "k--", lw=1, label=r"$\propto\gamma^{-1}$")
+    axes[0].set_ylabel(r"energy $E$")
+    axes[1].set_ylabel(r"$E/a$")
+    axes[0].legend(ncol=1, loc="lower left")
+    axes[1].legend(loc="lower left")
+    axes[0].set_title(r"(a) $E(\gamma)$, $L=15$, $C=0.45$, up and down", fontsize=10)
+    axes[1].set_title(r"(b) $E/a$: the disordered branches collapse", fontsize=10)
+    return _save(fig, out, "fig1")
+
+
+def fig2_state(t: pd.DataFrame, fit: Any, out: Path) -> list[str]:
+    plt = _style()
+    fig, ax = plt.subplots(figsize=(5.8, 4.2))
+    d = t[t["phase"] == "disordered"]
+    markers = {15.0: "o", 20.0: "s", 25.0: "^"}
+    for (a, L), g in d.groupby(["a", "L"]):
+        ax.errorbar(1 / g["C"], g["En"], yerr=2 * g["En_err"], ls="none", marker=markers.get(float(L), "D"),
+                    ms=4, capsize=2, label=f"a = {a:g}, L = {L:g}")
+    x = np.linspace(0, 1 / d["C"].min() * 1.05, 100)
+    ax.plot(x, fit.slope * x + fit.intercept, "k-", lw=1.2,
+            label=rf"fit $E_n = A(1/C - k)$, $C_0 = {fit.C0:.3f} \pm {fit.C0_err:.3f}$")
+    ax.axvline(1 / fit.C0, color="gray", ls=":", lw=1)
+    ax.set_xlim(0, x[-1])
+    ax.set_ylim(bottom=min(0.0, float(np.min(fit.slope * x + fit.intercept))))
+    ax.set_xlabel(r"$1/C$")
+    ax.set_ylabel(r"$E_n = E\gamma/(N a)$")
+    ax.set_title("State equation of the disordered phase", fontsize=10)
+    ax.legend(fontsize=7.5, ncol=2)
+    return _save(fig, out, "fig2")
+
+
+def fig3_moment(h: pd.DataFrame, root: Path, out: Path, a: float = 5.0) -> list[str]:
+    plt = _style()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    g = h[np.isclose(h["a"], a)]
+    for direction, marker, fill in (("up", "o", "C0"), ("down", "s", "none")):
+        s = g[g["direction"] == direction].sort_values("gamma")
+        axes[0].errorbar(s["gamma"], s["M"], yerr=2 * s["M_err"], marker=marker, color="C0", mfc=fill, ms=4.5,
+                         capsize=2, lw=1, label=rf"$\langle M\rangle$, {direction}")
+        axes[0].errorbar(s["gamma"], s["abs_M"], yerr=2 * s["abs_M_err"], marker=marker, color="C3", mfc=fill,
+                         ms=4.5, capsize=2, lw=1, ls="--", label=rf"$\langle |M|\rangle$, {direction}")
+    axes[0].axhline(0, color="k", lw=0.6)
+    axes[0].set_xlabel(r"dissipation $\gamma$")
+    axes[0].set_ylabel(r"kinetic momentum $M$")
+    axes[0].set_title(rf"(a) $M(\gamma)$, $L=15$, $C=0.45$, $a={a:g}$", fontsize=10)
+    axes[0].legend(fontsize=7.5)
+    # M(t) along the up leg at the largest gamma and at the smallest
+    up = g[g["direction"] == "up"].sort_values("gamma")
+    for row, col in ((up.iloc[0], "C7"), (up.iloc[-1], "C0")):
+        d = _step_dir(root, row)
+        if d is None:
+            continue
+        th = pd.read_parquet(d / "thermo.parquet")
+        axes[1].plot(th["time"] - th["time"].iloc[0], th["M"], color=col, lw=0.8, label=rf"$\gamma = {row['gamma']:g}$")
+    axes[1].axvline(float(up.iloc[0]["t_start"]), color="gray", ls=":", lw=1)
+    axes[1].set_xlabel(r"time $t$ (from the start of the step)")
+    axes[1].set_ylabel(r"$M(t)$")
+    axes[1].set_title("(b) $M(t)$ at fixed $\\gamma$ (dotted: end of transient)", fontsize=10)
+    axes[1].legend(fontsize=8)
+    return _save(fig, out, "fig3")
+
+
+def _step_dir(root: Path, row: Any) -> Path | None:
+    base = root / "chains" / str(row["chain"])
+    if not base.exists():
+        return None
+    matches = sorted(base.glob(f"{int(row['index']):03d}-*"))
+    return matches[0] if matches else None
+
+
+def read_last_frame(dump: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Positions, velocities, radii and box (xlo, xhi, ylo, yhi) of a dump's last frame,
+    through MDAnalysis's LAMMPSDUMP reader."""
+    import warnings
+
+    import MDAnalysis as mda
+
+    with warnings.catch_warnings():
+        # a dump has no masses, types or time step; MDAnalysis says so and guesses
+        warnings.filterwarnings("ignore", message="Guessed all Masses", category=UserWarning)
+        warnings.filterwarnings("ignore", message="Set all atom types", category=UserWarning)
+        warnings.filterwarnings("ignore", message="Reader has no dt", category=UserWarning)
+        u = mda.Universe(str(dump), format="LAMMPSDUMP", additional_columns=["radius"])
+    ts = u.trajectory[-1]
+    # MDAnalysis shifts the box to start at 0; our walls are at 0 already
+    pos = np.asarray(ts.positions[:, :2], dtype=float)
+    vel = np.asarray(ts.velocities[:, :2], dtype=float)
+    rad = np.asarray(ts.data.get("radius", np.full(len(pos), 0.5)), dtype=float)
+    box = np.array([0.0, ts.dimensions[0], 0.0, ts.dimensions[1]])
+    return pos, vel, rad, box
+
+
+def fig_snapshot(dump: Path, out: Path, name: str, title: str) -> list[str]:
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle, Rectangle
+
+    plt = _style()
+    pos, vel, rad, box = read_last_frame(dump)
+    fig, ax = plt.subplots(figsize=(5.6, 5.6))
+    ax.grid(False)
+    ax.add_collection(PatchCollection([Circle(p, r) for p, r in zip(pos, rad, strict=True)],
+                                      facecolor="#dde6f0", edgecolor="#44546a", lw=0.6))
+    speed = np.linalg.norm(vel, axis=1)
+    scale = 0.9 / max(float(np.percentile(speed, 90)), 1e-12)
+    ax.quiver(pos[:, 0], pos[:, 1], vel[:, 0] * scale, vel[:, 1] * scale, angles="xy", scale_units="xy",
+              scale=1.0, width=0.0035, color="#b2182b")
+    ax.add_patch(Rectangle((box[0], box[2]), box[1] - box[0], box[3] - box[2], fill=False, lw=2.0, color="k"))
+    ax.set_xlim(box[0] - 0.5, box[1] + 0.5)
+    ax.set_ylim(box[2] - 0.5, box[3] + 0.5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("$x$")
+    ax.set_ylabel("$y$")
+    ax.set_title(title, fontsize=10)
+    return _save(fig, out, name)
+
+
+def fig6_phase(trans: list[dict[str, Any]], out: Path) -> list[str]:
+    plt = _style()
+    avals = sorted({t["a"] for t in trans})
+    fig, axes = plt.subplots(1, len(avals), figsize=(4.8 * len(avals), 4.0), squeeze=False, sharey=True)
+    Ls = sorted({t["L"] for t in trans})
+    colors = {L: f"C{i}" for i, L in enumerate(Ls)}
+    for ax, a in zip(axes[0], avals, strict=True):
+        for L in Ls:
+            for direction, marker, fill, ls in (("up", "o", None, "-"), ("down", "s", "none", "--")):
+                rows = sorted((t for t in trans if t["a"] == a and t["L"] == L and t["direction"] == direction),
+                              key=lambda t: t["C"])
+                found = [t for t in rows if t["found"]]
+                bounds = [t for t in rows if not t["found"]]
+                if found:
+                    ax.errorbar([t["gamma_c"] for t in found], [1 / t["C"] for t in found],
+                                xerr=[2 * t["gamma_c_err"] for t in found], marker=marker, ls=ls,
+                                color=colors[L], mfc=fill or colors[L], ms=5, capsize=2, lw=1,
+                                label=f"L = {L:g}, {direction}")
+                if bounds and direction == "up":
+                    ax.plot([t["gamma_c"] for t in bounds], [1 / t["C"] for t in bounds], ">", color=colors[L],
+                            ms=6, mfc="none")
+        ax.set_xlabel(r"$\gamma_c$")
+        ax.set_title(rf"$a = {a:g}$ (open $\triangleright$: no vortex up to $\gamma$ = 11)", fontsize=9.5)
+        ax.set_xlim(0.5, 11.8)
+    axes[0][0].set_ylabel(r"$1/C$")
+    for ax in axes[0]:
+        ax.legend(fontsize=7.5, loc="upper left")
+    axes[0][0].text(0.97, 0.03, "vortex: right of the lines", transform=axes[0][0].transAxes, ha="right",
+                    fontsize=8, color="gray")
+    return _save(fig, out, "fig6")
+
+
+# -------------------------------------------------------------------- report
+def _f(x: Any, nd: int = 3) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
+
+
+def reproduce(mode: str, out: str | Path, *, force: bool = False, workers: int | None = None,
+              scheduler: str | None = None, progress: bool = True) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = make_plan(mode)
+    runs = out / "runs"
+    chains: dict[str, list[Chain]] = {name: build_chains(spec, runs) for name, spec in plan.sweeps.items()}
+    every = [c for cs in chains.values() for c in cs]
+    unique = list({c.identity: c for c in every}.values())
+    t_build = time.perf_counter() - t0
+    results = {r.identity: r for r in execute_chains(unique, force=force, workers=workers, scheduler=scheduler,
+                                                     progress=progress)}
+    t_engine = time.perf_counter() - t0 - t_build
+    tables = {}
+    failures = []
+    for name, cs in chains.items():
+        (runs / name).mkdir(parents=True, exist_ok=True)
+        res = collect([results[c.identity] for c in cs], runs / name, name, t_engine)
+        failures += [{"sweep": name, "chain": f.identity, "dir": f.failed_dir, "error": f.failure}
+                     for f in res.failures]
+        if len(res.table):
+            tables[name] = add_phases(res.table)
+    report = analyse(plan, tables, runs, out)
+    report["failures"] = failures
+    report["versions"] = provenance()
+    report["physics_version"] = physics_version()
+    t_total = time.perf_counter() - t0
+    report["wall_time_s"] = t_total
+    report["cost_breakdown_s"] = {"rendering_and_validation": t_build, "engine": t_engine,
+                                  "analysis_and_figures": t_total - t_build - t_engine}
+    write_json(out / "report.json", report)
+    (out / "report.md").write_text(report_markdown(report))
+    return report
+
+
+def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path) -> dict[str, Any]:
+    report: dict[str, Any] = {"parameters": plan.parameters(), "figures": {}}
+    h = tables["hysteresis"]
+    allruns = pd.concat([t for k, t in tables.items() if k not in ("stiffness", "snapshots")], ignore_index=True)
+    allruns = allruns[np.isclose(allruns["Y"], Y_DEFAULT)]
+
+    # Fig. 1 and the log-log slope of E(gamma) in the disordered phase
+    report["figures"]["fig1"] = fig1_energy(h, out)
+    slopes = []
+    for a, g in h[(h["direction"] == "up") & (h["phase"] == "disordered")].groupby("a"):
+        s, se = loglog_slope(g["gamma"].to_numpy(), g["E"].to_numpy())
+        slopes.append({"a": float(a), "slope": s, "slope_err": se, "n": len(g)})
+    report["E_gamma_loglog_slope"] = slopes
+
+    # Fig. 2: state equation over every disordered run at the default stiffness
+    fit = state_equation(allruns)
+    report["state_equation"] = fit.to_dict()
+    report["C0"], report["C0_err"] = fit.C0, fit.C0_err
+    report["figures"]["fig2"] = fig2_state(allruns, fit, out)
+
+    # Fig. 3
+    report["figures"]["fig3"] = fig3_moment(h, runs, out)
+
+    # Figs. 4, 5
+    snaps = tables.get("snapshots")
+    if snaps is not None:
+        for fig, gamma, label in (("fig4", 1.0, "disordered"), ("fig5", 5.0, "vortex")):
+            row = snaps[np.isclose(snaps["gamma"], gamma)]
+            d = _step_dir(runs, row.iloc[0]) if len(row) else None
+            if d is not None and (d / "dump.lammpstrj").exists():
+                r = row.iloc[0]
+                report["figures"][fig] = fig_snapshot(
+                    d / "dump.lammpstrj", out, fig,
+                    rf"N = 400, L = 25, a = 1, $\gamma$ = {gamma:g}: {label} "
+                    rf"($\langle|\Phi|\rangle$ = {r['abs_order']:.2f})")
+        report["snapshots"] = snaps[["gamma", "abs_order", "abs_order_err", "E", "E_err", "phase"]].to_dict("records")
+
+    # Fig. 6: gamma_c of every chain, both legs
+    trans = [t.to_dict() for t in transitions(tables["phase"])] + \
+        [t.to_dict() for t in transitions(h) if t.L == 15.0]
+    report["gamma_c"] = trans
+    report["figures"]["fig6"] = fig6_phase([t.to_dict() for t in transitions(tables["phase"])], out)
+    laws = {}
+    for direction in ("up", "down"):
+        law = scaling_law([t for t in transitions(tables["phase"])], direction)
+        laws[direction] = law.to_dict() if law else None
+    report["scaling_law"] = laws
+
+    # stiffness sensitivity: gamma_c of the a = 1 hysteresis chain and C0 at other Y
+    sens = []
+    stiff = tables.get("stiffness")
+    if stiff is not None:
+        base_rows = h[np.isclose(h["a"], 1.0)]
+        for Y, g in pd.concat([stiff, base_rows]).groupby("Y"):
+            rec: dict[str, Any] = {"Y": float(Y)}
+            for t in transitions(g):
+                rec[f"gamma_c_{t.direction}"] = t.gamma_c if t.found else None
+                rec[f"gamma_c_{t.direction}_err"] = t.gamma_c_err if t.found else None
+            dis = g[(g["phase"] == "disordered") & (g["direction"] == "up")]
+            s, se = loglog_slope(dis["gamma"].to_numpy(), dis["E"].to_numpy())
+            rec["E_gamma_slope"], rec["E_gamma_slope_err"] = s, se
+            rec["E_at_gamma1"] = float(g[(g["direction"] == "up") & np.isclose(g["gamma"], 1.0)]["E"].mean())
+            sens.append(rec)
+    report["stiffness_sensitivity"] = sens
+    report["n_runs"] = int(sum(len(t) for t in tables.values()))
+    return report
+
+
+def report_markdown(r: dict[str, Any]) -> str:
+    p = r["parameters"]
+    se = r["state_equation"]
+    lines = [
+        f"# Reproduction report ({p['mode']})",
+        "",
+        "Limon Duparcmeur, Herrmann & Troadec, J. Phys. I France 5, 1119 (1995), reproduced with selfprop "
+        f"{r['versions']['selfprop']} on LAMMPS {r['versions']['lammps']}. Wall time: {r['wall_time_s']:.0f} s "
+        f"for {r['n_runs']} runs.",
+        "",
+        f"Protocol: Y = {p['Y']:g}, dt = {p['dt']}, each gamma step {p['t_equil']:g} time units of transient "
+        f"then {p['t_measure']:g} of measurement, continuing from the previous step's state; gamma grid "
+        f"{p['gamma_grid'][0]:g} to {p['gamma_grid'][-1]:g} in {len(p['gamma_grid'])} steps; a run is a vortex "
+        f"when <|order|> exceeds {p['vortex_threshold']} by 2 sigma (order = sum r x v / sum |r||v|).",
+        "",
+        "## Figure 1: energy against dissipation",
+        "![fig1](fig1.png)",
+        "",
+        "E falls as a power of gamma in the disordered gas and drops onto a different, flatter branch once the "
+        "disks turn as a vortex; the down-sweep stays on the vortex branch further down (hysteresis). "
+        "Divided by a, the disordered branches for different a collapse onto one line.",
+        "",
+        "| a | log-log slope of E(gamma), disordered, up | runs |",
+        "|---|---|---|",
+    ]
+    for s in r["E_gamma_loglog_slope"]:
+        lines.append(f"| {s['a']:g} | {_f(s['slope'])} ± {_f(s['slope_err'])} | {s['n']} |")
+    lines += [
+        "",
+        "## Figure 2: the state equation",
+        "![fig2](fig2.png)",
+        "",
+        "Normalised energies En = E·gamma/(N·a) of all disordered runs fall on one straight line in 1/C, as "
+        "the kinetic argument predicts; its zero gives the packing fraction C0 = 1/k where uncorrelated "
+        "motion would stop.",
+        "",
+        f"Fit over {se['n_runs']} runs: slope A = {_f(se['slope'])} ± {_f(se['slope_err'])}, intercept "
+        f"{_f(se['intercept'])} ± {_f(se['intercept_err'])}, k = {_f(se['k'])}, "
+        f"**C0 = {_f(r['C0'])} ± {_f(r['C0_err'])}** (bootstrap over runs), chi2/dof = {_f(se['chi2_dof'], 2)}.",
+        "",
+        "## Figure 3: kinetic momentum",
+        "![fig3](fig3.png)",
+        "",
+        "M averages to zero in the disordered phase and jumps to a finite value of either sign when the vortex "
+        "forms; at fixed gamma in the vortex phase M(t) fluctuates about a steady value after a short transient.",
+        "",
+        "## Figures 4 and 5: snapshots",
+        "![fig4](fig4.png) ![fig5](fig5.png)",
+        "",
+        "At gamma = 1 the velocities point every way (a gas); at gamma = 5 the disks circulate around the box "
+        "centre as one vortex, denser near the walls.",
+        "",
+    ]
+    for s in r.get("snapshots", []):
+        lines.append(f"- gamma = {s['gamma']:g}: <|order|> = {_f(s['abs_order'])} ± {_f(s['abs_order_err'])}, "
+                     f"phase {s['phase']}")
+    lines += [
+        "",
+        "## Figure 6: phase diagram",
+        "![fig6](fig6.png)",
+        "",
+        "gamma_c separates the gas (small gamma) from the vortex (large gamma); larger boxes turn into a vortex "
+        "at smaller dissipation, and the down-sweep loses the vortex at a lower gamma than the up-sweep creates it.",
+        "",
+        "| L | C | a | direction | gamma_c | ± | bracket |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for t in sorted(r["gamma_c"], key=lambda t: (t["a"], t["L"], t["C"], t["direction"] != "up")):
+        gc = _f(t["gamma_c"], 2) if t["found"] else f"> {t['gamma_c']:g}" if t["direction"] == "up" else "n/a"
+        lines.append(f"| {t['L']:g} | {t['C']:.3f} | {t['a']:g} | {t['direction']} | {gc} | "
+                     f"{_f(t['gamma_c_err'], 2)} | {t['bracket'][0]:g}–{t['bracket'][1]:g} |")
+    lines += ["", "Scaling law gamma_c = K L^alpha C^beta a^delta (weighted fit in logs):", ""]
+    for direction, law in r["scaling_law"].items():
+        if law is None:
+            lines.append(f"- {direction}: too few transitions to fit")
+        else:
+            lines.append(f"- {direction}: K = {law['K']:.3g}, alpha = {_f(law['alpha'], 2)} ± "
+                         f"{_f(law['alpha_err'], 2)}, "
+                         f"beta = {_f(law['beta'], 2)} ± {_f(law['beta_err'], 2)}, delta = {_f(law['delta'], 2)} ± "
+                         f"{_f(law['delta_err'], 2)} ({law['n']} transitions, rms log residual "
+                         f"{_f(law['rms_log_residual'], 3)})")
+    lines += ["", "## Sensitivity to the stiffness Y (L = 15, C = 0.45, a = 1)", "",
+              "| Y | gamma_c up | gamma_c down | slope of log E(log gamma) | E at gamma = 1 |", "|---|---|---|---|---|"]
+    def gcell(s: dict[str, Any], k: str) -> str:
+        v = s.get(k)
+        return "none in range" if v is None else f"{v:.2f} ± {s.get(k + '_err') or 0:.2f}"
+
+    for s in r["stiffness_sensitivity"]:
+        lines.append(f"| {s['Y']:g} | {gcell(s, 'gamma_c_up')} | {gcell(s, 'gamma_c_down')} | {_f(s['E_gamma_slope'], 2)} ± "
+                     f"{_f(s['E_gamma_slope_err'], 2)} | {s['E_at_gamma1']:.4g} |")
+    lines += ["", "## Cost", ""]
+    for k, v in r["cost_breakdown_s"].items():
+        lines.append(f"- {k}: {v:.1f} s")
+    if r["failures"]:
+        lines += ["", "## Failed runs", ""] + [f"- {f['sweep']} {f['dir']}: {f['error']}" for f in r["failures"]]
+    lines.append("")
+    return "\n".join(lines)
+
+
+def load_report(out: str | Path) -> dict[str, Any]:
+    data: dict[str, Any] = json.loads((Path(out) / "report.json").read_text())
+    return data

@@ -1,0 +1,440 @@
+"""Parameter sweeps with a continuation axis (the study's hysteresis protocol).
+
+A sweep is a base scene, grid axes (any scene keys: C, L, a, seed, ...) and one
+continuation axis, usually ``contact.gamma``: along it each step starts from the state
+the previous step left (through a LAMMPS restart file), first raised, then lowered.
+
+Identity and resumption (after signac): a *chain* (one grid point, all its steps) is
+named by the hash of its base scene, its continuation values and the physics code
+version; a *step* by the chain's name and its position. A step is done when its
+``summary.json`` exists (written atomically, last) together with its restart file, so
+rerunning a sweep skips completed steps and resumes a chain after its last completed
+step. ``force=True`` redoes everything.
+
+Each step directory is a complete LAMMPS run: ``lmp -in in.lmp`` there reproduces it
+from the previous step's restart file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import shutil
+import sys
+import time
+import tomllib
+import traceback
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from selfprop import __version__
+from selfprop.deck import DATA_NAME, DECK_NAME, LOG_NAME, SCENE_JSON, provenance, render_deck
+from selfprop.engine import parse_log, run_inprocess, run_lmp
+from selfprop.errors import RunError, SceneError
+from selfprop.initial import make_state, write_data_file
+from selfprop.mapping import to_lammps
+from selfprop.run import FAILED, SUMMARY, summarize, write_json, write_tables
+from selfprop.scene import Scene, load_scene, scene_from_dict, set_dotted
+
+RESTART_NAME = "restart.end"
+DIRECTIONS = ("up", "down", "up_down")
+
+
+def physics_version() -> str:
+    """Hash of everything that changes what a run computes: templates, plugin sources,
+    the mapping and the initial states. Part of every chain's identity."""
+    import selfprop.fix_selfprop as fx
+    import selfprop.templates as tp
+
+    root = Path(__file__).resolve().parent.parent
+    files = sorted(Path(tp.__file__).parent.glob("*.j2")) + sorted(
+        p for p in Path(fx.__file__).parent.iterdir() if p.suffix in (".cpp", ".h")
+    )
+    files += [Path(__file__).resolve().parent.parent / "selfprop" / n for n in ("mapping.py", "initial.py")]
+    h = hashlib.sha256(__version__.encode())
+    for f in files:
+        if f.exists():
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    del root
+    return h.hexdigest()[:12]
+
+
+# ---------------------------------------------------------------------- spec
+@dataclass
+class SweepSpec:
+    name: str
+    base: dict[str, Any]
+    grid: dict[str, list[Any]] = field(default_factory=dict)
+    key: str = "contact.gamma"
+    values: list[float] = field(default_factory=list)
+    direction: str = "up_down"
+
+    def grid_points(self) -> list[dict[str, Any]]:
+        keys = list(self.grid)
+        return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(self.grid[k] for k in keys))]
+
+    def sequence(self) -> list[tuple[str, float]]:
+        """(direction, value) of every step of a chain."""
+        vals = sorted(float(v) for v in self.values)
+        if self.direction == "up":
+            return [("up", v) for v in vals]
+        if self.direction == "down":
+            return [("down", v) for v in reversed(vals)]
+        return [("up", v) for v in vals] + [("down", v) for v in reversed(vals[:-1])]
+
+
+def _values(cont: dict[str, Any]) -> list[float]:
+    if "values" in cont:
+        vals = cont["values"]
+        if not isinstance(vals, list) or not vals or not all(isinstance(v, int | float) for v in vals):
+            raise SceneError("continuation.values", vals, "must be a non-empty list of numbers",
+                             "write values = [1, 2, 3]")
+        return [float(v) for v in vals]
+    try:
+        start, stop, step = (float(cont[k]) for k in ("start", "stop", "step"))
+    except KeyError as exc:
+        raise SceneError("continuation", cont, f"has neither values nor {exc.args[0]}",
+                         "give values = [...] or start, stop and step") from None
+    if step <= 0 or stop < start:
+        raise SceneError("continuation.step", step, "must be > 0 with stop >= start",
+                         "e.g. start = 1, stop = 11, step = 0.5")
+    n = math.floor((stop - start) / step + 1e-9) + 1
+    return [round(start + i * step, 12) for i in range(n)]
+
+
+def sweep_from_dict(data: dict[str, Any], base_dir: Path | None = None) -> SweepSpec:
+    known = {"name", "base", "grid", "continuation"}
+    for k in data:
+        if k not in known:
+            raise SceneError(k, data[k], "is not a sweep key", f"valid keys: {', '.join(sorted(known))}")
+    base = data.get("base")
+    if isinstance(base, str):
+        path = (base_dir or Path.cwd()) / base
+        base_scene = load_scene(path)
+        base_dict = base_scene.to_dict()
+    elif isinstance(base, dict):
+        base_dict = dict(base)
+        base_dict.setdefault("name", data.get("name", "sweep"))
+        scene_from_dict(base_dict)
+    else:
+        raise SceneError("base", base, "is missing", "give base = \"scene.toml\" or a [base] table of scene sections")
+    grid = data.get("grid", {})
+    if not isinstance(grid, dict):
+        raise SceneError("grid", grid, "must be a table", 'write [grid] "drive.a" = [1, 5]')
+    for key, vals in grid.items():
+        if not isinstance(vals, list) or not vals:
+            raise SceneError(f"grid.{key}", vals, "must be a non-empty list", f'write "{key}" = [value1, value2]')
+        set_dotted({}, key, vals[0])
+    cont = data.get("continuation", {})
+    if not isinstance(cont, dict):
+        raise SceneError("continuation", cont, "must be a table", "write [continuation] key = ... values = [...]")
+    unknown = set(cont) - {"key", "values", "start", "stop", "step", "direction"}
+    if unknown:
+        k = sorted(unknown)[0]
+        raise SceneError(f"continuation.{k}", cont[k], "is not a continuation key",
+                         "valid: key, values, start, stop, step, direction")
+    key = cont.get("key", "contact.gamma")
+    set_dotted({}, key, 0.0)
+    direction = cont.get("direction", "up_down")
+    if direction not in DIRECTIONS:
+        raise SceneError("continuation.direction", direction, "is not allowed", f"use one of {', '.join(DIRECTIONS)}")
+    spec = SweepSpec(name=str(data.get("name", "sweep")), base=base_dict, grid=grid, key=key,
+                     values=_values(cont) if cont else [float(_get(base_dict, key))], direction=direction)
+    return spec
+
+
+def _get(d: dict[str, Any], key: str) -> Any:
+    sec, name = key.split(".")
+    return d.get(sec, {}).get(name)
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise SceneError("sweep file", str(p), "does not exist", "give the path of a sweep TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError("sweep file", str(p), f"is not valid TOML ({exc})", "fix the syntax at that line") from None
+    data.setdefault("name", p.stem)
+    return sweep_from_dict(data, p.parent)
+
+
+# ---------------------------------------------------------------------- tasks
+@dataclass
+class Step:
+    index: int
+    direction: str
+    value: float
+    scene: Scene
+    identity: str
+
+    @property
+    def dirname(self) -> str:
+        return f"{self.index:03d}-{self.direction}-{self.value:g}"
+
+
+@dataclass
+class Chain:
+    identity: str
+    point: dict[str, Any]
+    steps: list[Step]
+    directory: Path
+    np_ranks: int = 1
+
+
+def build_chains(spec: SweepSpec, root: Path, np_ranks: int = 1) -> list[Chain]:
+    """Every scene of the sweep, validated before anything runs."""
+    version = physics_version()
+    chains = []
+    for point in spec.grid_points():
+        base = json.loads(json.dumps(spec.base))
+        for k, v in point.items():
+            set_dotted(base, k, v)
+        seq = spec.sequence()
+        # the scene's name is a label, not physics: equal chains of two sweeps share their runs
+        physics = {k: v for k, v in base.items() if k != "name"}
+        blob = json.dumps({"base": physics, "key": spec.key, "seq": seq, "code": version}, sort_keys=True, default=str)
+        cid = hashlib.sha256(blob.encode()).hexdigest()[:16]
+        steps = []
+        for i, (direction, value) in enumerate(seq):
+            d = json.loads(json.dumps(base))
+            set_dotted(d, spec.key, value)
+            label = "_".join(f"{k.split('.')[-1]}{v}" for k, v in point.items())
+            d["name"] = f"{spec.name}-{label}-{direction}-{value:g}" if label else f"{spec.name}-{direction}-{value:g}"
+            try:
+                scene = scene_from_dict(d)
+            except SceneError as exc:
+                raise SceneError(exc.key, exc.value, f"(grid point {point}, {spec.key} = {value}) "
+                                 + str(exc).split(": ", 1)[1].split("; ")[0], str(exc).rsplit("; ", 1)[-1]) from None
+            steps.append(Step(i, direction, value, scene, f"{cid}-{i:03d}"))
+        chains.append(Chain(cid, point, steps, root / "chains" / cid, np_ranks))
+    return chains
+
+
+# -------------------------------------------------------------------- running
+def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: int = 1) -> dict[str, Any]:
+    """One step of a chain: a complete run that starts from restart_in (or the data file)."""
+    scene = step.scene
+    d = directory
+    d.mkdir(parents=True, exist_ok=True)
+    (d / SUMMARY).unlink(missing_ok=True)
+    params = to_lammps(scene)
+    if restart_in is None:
+        write_data_file(d / DATA_NAME, make_state(scene), params, f"sweep step {step.identity}")
+        rel = None
+    else:
+        rel = str(Path("..") / restart_in.parent.name / restart_in.name)
+    text = render_deck(scene, params, restart_file=rel) + f"write_restart   {RESTART_NAME}\n"
+    tmp = d / (DECK_NAME + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(d / DECK_NAME)
+    write_json(d / SCENE_JSON, {
+        "scene": scene.to_dict(), "identity": step.identity, "derived": params.to_dict(),
+        "continues_from": rel, "versions": provenance(), "physics_version": physics_version(),
+        "reproduce": f"cd {d} && lmp -in {DECK_NAME}",
+    })
+    t0 = time.perf_counter()
+    try:
+        if np_ranks > 1:
+            run_lmp(d, np_ranks=np_ranks)
+        else:
+            run_inprocess(d)
+        df = parse_log(d / LOG_NAME)
+    except RunError as exc:
+        (d / FAILED).write_text(str(exc) + "\n")
+        raise
+    wall = time.perf_counter() - t0
+    write_tables(df, d)
+    rel_df = df.copy()
+    # a continued run's clock starts where the previous step stopped
+    rel_df["time"] = rel_df["time"] - rel_df["time"].iloc[0]
+    summary = summarize(rel_df, scene)
+    summary.update(identity=step.identity, index=step.index, direction=step.direction,
+                   value=step.value, wall_time_s=wall, np=np_ranks, t_offset=float(df["time"].iloc[0]))
+    (d / FAILED).unlink(missing_ok=True)
+    write_json(d / SUMMARY, summary)
+    return summary
+
+
+def _step_done(d: Path, identity: str) -> dict[str, Any] | None:
+    p = d / SUMMARY
+    if not p.exists() or not (d / RESTART_NAME).exists():
+        return None
+    data: dict[str, Any] = json.loads(p.read_text())
+    return data if data.get("identity") == identity else None
+
+
+@dataclass
+class ChainResult:
+    identity: str
+    point: dict[str, Any]
+    summaries: list[dict[str, Any]]
+    reused: int
+    failure: str | None = None
+    failed_dir: str | None = None
+    wall_time_s: float = 0.0
+
+
+def run_chain(chain: Chain, force: bool = False) -> ChainResult:
+    """Run (or resume) one chain; a failing step ends the chain and is reported."""
+    t0 = time.perf_counter()
+    if force and chain.directory.exists():
+        shutil.rmtree(chain.directory)
+    chain.directory.mkdir(parents=True, exist_ok=True)
+    prev: Path | None = None
+    out: list[dict[str, Any]] = []
+    reused = 0
+    for step in chain.steps:
+        d = chain.directory / step.dirname
+        done = _step_done(d, step.identity)
+        if done is not None:
+            out.append(done)
+            reused += 1
+        else:
+            try:
+                out.append(run_step(step, d, prev, np_ranks=chain.np_ranks))
+            except (RunError, OSError) as exc:
+                return ChainResult(chain.identity, chain.point, out, reused, str(exc), str(d),
+                                   time.perf_counter() - t0)
+        prev = d / RESTART_NAME
+    return ChainResult(chain.identity, chain.point, out, reused, wall_time_s=time.perf_counter() - t0)
+
+
+def _run_chain_safely(chain: Chain, force: bool) -> ChainResult:
+    try:
+        return run_chain(chain, force)
+    except Exception as exc:  # a worker must always answer, whatever broke
+        return ChainResult(chain.identity, chain.point, [], 0, f"{type(exc).__name__}: {exc}\n"
+                           + traceback.format_exc(limit=3), str(chain.directory))
+
+
+class Progress:
+    """One status line on stderr: chains done, failures, ETA."""
+
+    def __init__(self, total: int, stream: Any = None, enabled: bool = True) -> None:
+        self.total, self.done, self.failed = total, 0, 0
+        self.t0 = time.perf_counter()
+        self.stream = stream or sys.stderr
+        self.enabled = enabled
+
+    def update(self, result: ChainResult) -> None:
+        self.done += 1
+        self.failed += result.failure is not None
+        if not self.enabled:
+            return
+        el = time.perf_counter() - self.t0
+        eta = el / self.done * (self.total - self.done)
+        width = 30
+        filled = int(width * self.done / max(self.total, 1))
+        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} chains, "
+                          f"{self.failed} failed, {el:5.0f} s elapsed, ETA {eta:5.0f} s")
+        if self.done == self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _iter_results(chains: list[Chain], force: bool, workers: int, scheduler: str | None) -> Iterator[ChainResult]:
+    if scheduler:
+        from dask.distributed import Client
+        from dask.distributed import as_completed as dask_completed
+
+        with Client(scheduler) as client:
+            futs = [client.submit(_run_chain_safely, c, force, pure=False) for c in chains]
+            for fut in dask_completed(futs):
+                yield fut.result()
+        return
+    if workers <= 1 or len(chains) <= 1:
+        for c in chains:
+            yield _run_chain_safely(c, force)
+        return
+    with ProcessPoolExecutor(max_workers=min(workers, len(chains)), mp_context=get_context("spawn")) as pool:
+        futures: list[Future[ChainResult]] = [pool.submit(_run_chain_safely, c, force) for c in chains]
+        for f in as_completed(futures):
+            yield f.result()
+
+
+@dataclass
+class SweepResult:
+    table: pd.DataFrame
+    failures: list[ChainResult]
+    chains: list[ChainResult]
+    wall_time_s: float
+
+
+def execute_chains(chains: list[Chain], *, force: bool = False, workers: int | None = None,
+                   scheduler: str | None = None, progress: bool = True,
+                   on_result: Callable[[ChainResult], None] | None = None) -> list[ChainResult]:
+    """Run chains on a local process pool (or a dask cluster); results in input order.
+    The costliest chains (disks x steps) start first, which balances the pool."""
+    import os
+
+    if workers is None:
+        np_ranks = max((c.np_ranks for c in chains), default=1)
+        workers = max(1, (os.cpu_count() or 1) // np_ranks)
+    order = {c.identity: i for i, c in enumerate(chains)}
+    by_cost = sorted(chains, key=lambda c: -sum(s.scene.N * (s.scene.run.t_equil + s.scene.run.t_measure)
+                                                 for s in c.steps))
+    bar = Progress(len(chains), enabled=progress)
+    results: list[ChainResult] = []
+    for res in _iter_results(by_cost, force, workers, scheduler):
+        results.append(res)
+        bar.update(res)
+        if on_result:
+            on_result(res)
+    results.sort(key=lambda r: order[r.identity])
+    return results
+
+
+def collect(results: list[ChainResult], root: Path, name: str, wall_time_s: float) -> SweepResult:
+    """One row per step into ROOT/sweep.parquet and .csv; failures into sweep.json."""
+    rows = []
+    for res in results:
+        point = {f"grid_{k.split('.')[-1]}": v for k, v in res.point.items()}
+        for s in res.summaries:
+            rows.append({"chain": res.identity, **point, **s})
+    table = pd.DataFrame(rows)
+    for fname, writer in (("sweep.parquet", table.to_parquet), ("sweep.csv", table.to_csv)):
+        tmp = root / (fname + ".tmp")
+        writer(tmp, index=False)
+        tmp.replace(root / fname)
+    failures = [r for r in results if r.failure is not None]
+    write_json(root / "sweep.json", {
+        "name": name, "chains": len(results), "steps": len(table),
+        "failures": [{"chain": f.identity, "point": f.point, "dir": f.failed_dir, "error": f.failure}
+                     for f in failures],
+        "reused_steps": int(sum(r.reused for r in results)), "physics_version": physics_version(),
+        "wall_time_s": wall_time_s,
+    })
+    return SweepResult(table, failures, results, wall_time_s)
+
+
+def run_sweep(spec: SweepSpec, root: str | Path, *, force: bool = False, workers: int | None = None,
+              scheduler: str | None = None, np_ranks: int = 1, progress: bool = True,
+              on_result: Callable[[ChainResult], None] | None = None) -> SweepResult:
+    """Run every chain of a sweep; collect one row per step into sweep.parquet/csv."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    chains = build_chains(spec, root, np_ranks)
+    t0 = time.perf_counter()
+    results = execute_chains(chains, force=force, workers=workers, scheduler=scheduler, progress=progress,
+                             on_result=on_result)
+    return collect(results, root, spec.name, time.perf_counter() - t0)
+
+
+def summary_table(root: str | Path) -> pd.DataFrame:
+    return pd.read_parquet(Path(root) / "sweep.parquet")
+
+
+def finite(x: Any) -> bool:
+    return isinstance(x, int | float) and bool(np.isfinite(x))

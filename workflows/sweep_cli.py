@@ -1,0 +1,65 @@
+"""``selfprop sweep`` and ``selfprop reproduce``."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from selfprop.workflows.sweep import build_chains, load_sweep, run_sweep
+
+    from selfprop.cli import _writable_dir
+    from selfprop.errors import SceneError
+
+    if args.np < 1:
+        raise SceneError("--np", args.np, "must be >= 1", "give the number of MPI ranks per run")
+    if args.workers is not None and args.workers < 1:
+        raise SceneError("--workers", args.workers, "must be >= 1", "give the number of parallel runs")
+    spec = load_sweep(args.sweep)
+    out = _writable_dir(args.output)
+    chains = build_chains(spec, out, args.np)  # validates every scene before anything runs
+    print(f"sweep '{spec.name}': {len(chains)} chains x {len(chains[0].steps)} steps -> {out}")
+    res = run_sweep(spec, out, force=args.force, workers=args.workers, scheduler=args.scheduler, np_ranks=args.np)
+    reused = sum(r.reused for r in res.chains)
+    print(f"{len(res.table)} steps in {res.wall_time_s:.1f} s ({reused} reused); table: {out / 'sweep.parquet'}")
+    for f in res.failures:
+        print(f"FAILED chain {f.identity} {f.point} in {f.failed_dir}: {f.failure}")
+    return 1 if res.failures else 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from selfprop.workflows.reproduce import reproduce
+
+    from selfprop.cli import _writable_dir
+
+    out = _writable_dir(args.output)
+    report = reproduce("full" if args.full else "quick", out, force=args.force, workers=args.workers,
+                       scheduler=args.scheduler)
+    print(f"report: {out / 'report.md'}  (wall time {report['wall_time_s']:.0f} s)")
+    print(f"C0 = {report['C0']:.3f} +- {report['C0_err']:.3f}")
+    for rec in report["gamma_c"]:
+        print(f"gamma_c(L={rec['L']:g}, C={rec['C']:.3f}, a={rec['a']:g}, {rec['direction']}) = "
+              f"{rec['gamma_c']:.2f} +- {rec['gamma_c_err']:.2f}")
+    return 0
+
+
+def register(sub: Any) -> None:
+    s = sub.add_parser("sweep", help="run a sweep file (grid axes and a continuation axis)")
+    s.add_argument("sweep", help="sweep TOML file")
+    s.add_argument("-o", "--output", required=True, help="sweep directory")
+    s.add_argument("--force", action="store_true", help="redo completed runs too")
+    s.add_argument("--workers", type=int, default=None, help="parallel chains (default: one per core)")
+    s.add_argument("--scheduler", default=None, help="dask.distributed scheduler ADDRESS")
+    s.add_argument("--np", type=int, default=1, help="MPI ranks per run")
+    s.set_defaults(func=_cmd_sweep)
+
+    r = sub.add_parser("reproduce", help="run the study's six experiments; figures and report")
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--quick", action="store_true", help="reduced resolution, a few minutes (default)")
+    g.add_argument("--full", action="store_true", help="the study's resolution, under 30 minutes")
+    r.add_argument("-o", "--output", default="reproduction", help="output directory")
+    r.add_argument("--force", action="store_true", help="redo completed runs too")
+    r.add_argument("--workers", type=int, default=None)
+    r.add_argument("--scheduler", default=None, help="dask.distributed scheduler ADDRESS")
+    r.set_defaults(func=_cmd_reproduce)
