@@ -63,12 +63,13 @@ class Plan:
     mode: str
     gammas: list[float]
     sweeps: dict[str, SweepSpec] = field(default_factory=dict)
+    Y: float = Y_DEFAULT
 
     def parameters(self) -> dict[str, Any]:
         b = base_scene()
         return {
             "mode": self.mode,
-            "Y": Y_DEFAULT,
+            "Y": self.Y,
             "dt": "tc/50 (tc = pi/sqrt(2Y))",
             "t_equil": b["run"]["t_equil"],
             "t_measure": b["run"]["t_measure"],
@@ -81,6 +82,8 @@ class Plan:
 
 
 def make_plan(mode: str) -> Plan:
+    if mode == "smoke":
+        return smoke_plan()
     if mode not in ("quick", "full"):
         raise ValueError(f"mode {mode!r}: use 'quick' or 'full'")
     quick = mode == "quick"
@@ -111,6 +114,31 @@ def make_plan(mode: str) -> Plan:
     snap["output"] = {"dump_every": max(1, n_total // 60)}
     plan.sweeps["snapshots"] = SweepSpec("snapshots", snap, {"contact.gamma": [1.0, 5.0]},
                                          "drive.a", [1.0], "up")
+    return plan
+
+
+def smoke_plan() -> Plan:
+    """Every sweep of the reproduction on tiny boxes and short runs: for tests of the
+    pipeline (figures, report keys), not for physics."""
+    gammas = [1.0, 6.0, 11.0]
+    plan = Plan("smoke", gammas, Y=2.0e4)
+
+    def b(**kw: Any) -> dict[str, Any]:
+        d = base_scene(t_equil=1.0, t_measure=2.0)
+        d["box"]["L"] = 8.0
+        d["contact"]["Y"] = 2.0e4
+        d["run"]["dt"] = "tc/25"
+        for k, v in kw.items():
+            d.setdefault(k, {}).update(v)
+        return d
+
+    plan.sweeps["hysteresis"] = SweepSpec("hysteresis", b(), {"drive.a": [1.0, 5.0]}, "contact.gamma", gammas)
+    plan.sweeps["phase"] = SweepSpec("phase", b(), {"box.L": [8.0, 10.0], "drive.a": [1.0]}, "contact.gamma", gammas)
+    plan.sweeps["state"] = SweepSpec("state", b(), {"disks.C": [0.2, 0.35, 0.45]}, "contact.gamma", [1.0], "up")
+    plan.sweeps["stiffness"] = SweepSpec("stiffness", b(), {"contact.Y": [3.0e4]}, "contact.gamma", gammas)
+    snap = b(disks={"N": 30, "seed": 1}, output={"dump_every": 200})
+    snap["disks"].pop("C")
+    plan.sweeps["snapshots"] = SweepSpec("snapshots", snap, {"contact.gamma": [1.0, 5.0]}, "drive.a", [1.0], "up")
     return plan
 
 
@@ -238,7 +266,7 @@ def read_last_frame(dump: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
         warnings.filterwarnings("ignore", message="Set all atom types", category=UserWarning)
         warnings.filterwarnings("ignore", message="Reader has no dt", category=UserWarning)
         u = mda.Universe(str(dump), format="LAMMPSDUMP", additional_columns=["radius"])
-    ts = u.trajectory[-1]
+        ts = u.trajectory[-1]
     # MDAnalysis shifts the box to start at 0; our walls are at 0 already
     pos = np.asarray(ts.positions[:, :2], dtype=float)
     vel = np.asarray(ts.velocities[:, :2], dtype=float)
@@ -297,7 +325,8 @@ def fig6_phase(trans: list[dict[str, Any]], out: Path) -> list[str]:
         ax.set_xlim(0.5, 11.8)
     axes[0][0].set_ylabel(r"$1/C$")
     for ax in axes[0]:
-        ax.legend(fontsize=7.5, loc="upper left")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7.5, loc="upper left")
     axes[0][0].text(0.97, 0.03, "vortex: right of the lines", transform=axes[0][0].transAxes, ha="right",
                     fontsize=8, color="gray")
     return _save(fig, out, "fig6")
@@ -348,7 +377,7 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path) 
     report: dict[str, Any] = {"parameters": plan.parameters(), "figures": {}}
     h = tables["hysteresis"]
     allruns = pd.concat([t for k, t in tables.items() if k not in ("stiffness", "snapshots")], ignore_index=True)
-    allruns = allruns[np.isclose(allruns["Y"], Y_DEFAULT)]
+    allruns = allruns[np.isclose(allruns["Y"], plan.Y)]
 
     # Fig. 1 and the log-log slope of E(gamma) in the disordered phase
     report["figures"]["fig1"] = fig1_energy(h, out)
@@ -500,8 +529,8 @@ def report_markdown(r: dict[str, Any]) -> str:
         return "none in range" if v is None else f"{v:.2f} ± {s.get(k + '_err') or 0:.2f}"
 
     for s in r["stiffness_sensitivity"]:
-        lines.append(f"| {s['Y']:g} | {gcell(s, 'gamma_c_up')} | {gcell(s, 'gamma_c_down')} | {_f(s['E_gamma_slope'], 2)} ± "
-                     f"{_f(s['E_gamma_slope_err'], 2)} | {s['E_at_gamma1']:.4g} |")
+        lines.append(f"| {s['Y']:g} | {gcell(s, 'gamma_c_up')} | {gcell(s, 'gamma_c_down')} | "
+                     f"{_f(s['E_gamma_slope'], 2)} ± {_f(s['E_gamma_slope_err'], 2)} | {s['E_at_gamma1']:.4g} |")
     lines += ["", "## Cost", ""]
     for k, v in r["cost_breakdown_s"].items():
         lines.append(f"- {k}: {v:.1f} s")

@@ -144,7 +144,10 @@ def sweep_from_dict(data: dict[str, Any], base_dir: Path | None = None) -> Sweep
         raise SceneError(f"continuation.{k}", cont[k], "is not a continuation key",
                          "valid: key, values, start, stop, step, direction")
     key = cont.get("key", "contact.gamma")
-    set_dotted({}, key, 0.0)
+    try:
+        set_dotted({}, key, 0.0)
+    except SceneError as exc:
+        raise SceneError("continuation.key", key, "names no scene key", str(exc).rsplit("; ", 1)[-1]) from None
     direction = cont.get("direction", "up_down")
     if direction not in DIRECTIONS:
         raise SceneError("continuation.direction", direction, "is not allowed", f"use one of {', '.join(DIRECTIONS)}")

@@ -1,0 +1,233 @@
+"""Stability guards: what stops a run that has gone numerically wrong, and how it is reported.
+
+Before a run, :func:`selfprop.scene.validate` and :mod:`selfprop.initial` refuse what
+cannot be integrated (dt above t_c/5, 2*gamma*dt above MAX_DAMPING_STEP, overdamped
+contacts, explicit disks overlapping a wall or each other, lattices that do not fit);
+:func:`preflight` adds the one check that needs the initial velocities, the overlap a
+head-on collision at the initial speed would reach.
+
+During a run the deck's ``guards`` block (templates/deck.lmp.j2) stops LAMMPS at once,
+through ``fix halt ... error hard``, every ``run.sample_every`` steps, when
+
+* the total energy is not finite (``guard_finite``),
+* the largest overlap exceeds ``run.overlap_limit`` R (``guard_overlap``; default 0.5 R),
+* fewer than N disks are left in the box (``guard_lost``).
+
+LAMMPS's own checks ("Lost atoms", "Non-numeric atom coords") catch the same failures
+at thermo output or reneighbouring. :func:`tripped` turns any of these messages into a
+:class:`GuardTripped` error naming the cause, the step and the run directory;
+:func:`run_guarded` runs a scene with that translation (outputs are kept: the log, the
+thermo tables written so far and the FAILED marker of :func:`selfprop.run.run_scene`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from selfprop.errors import RunError, SceneError
+from selfprop.scene import Scene
+
+#: fix IDs of the deck's guards and the cause each one names
+GUARD_CAUSES = {
+    "guard_finite": "non-finite energy",
+    "guard_overlap": "overlap beyond limit",
+    "guard_lost": "disk left the box",
+}
+
+#: what to change when a guard trips
+_FIXES = {
+    "non-finite energy": "the integration blew up: use a smaller run.dt (check dt/t_c and 2*gamma*dt)",
+    "overlap beyond limit": "overlaps grow as speed/sqrt(2Y): raise contact.Y (stiffer disks) or lower run.dt",
+    "disk left the box": "a disk went through a wall, usually after an overlap blew up: "
+    "use a smaller run.dt or a larger contact.Y",
+}
+
+_HALT = re.compile(r"Fix halt condition for fix-id (\S+) met on step (\d+) with value (\S+)")
+_LOST = re.compile(r"Lost atoms: original (\d+) current (\d+)")
+_NONNUMERIC = re.compile(r"Non-numeric atom coords|Non-numeric pressure|Non-numeric variable value")
+
+
+class GuardTripped(RunError):
+    """A stability guard stopped the run; cause, step and directory are attributes too."""
+
+    def __init__(self, cause: str, step: int | None, value: float | None, run_dir: Path | None,
+                 detail: str) -> None:
+        self.cause = cause
+        self.step = step
+        self.value = value
+        where = f"at step {step}" if step is not None else "(step unknown)"
+        kept = _kept_outputs(run_dir)
+        super().__init__(
+            f"stability guard tripped {where}: {cause} ({detail}); {_FIXES[cause]}; "
+            f"outputs kept: {kept}",
+            run_dir,
+        )
+
+
+def _kept_outputs(run_dir: Path | None) -> str:
+    if run_dir is None:
+        return "none"
+    names = [n for n in ("log.lammps", "thermo.csv", "thermo.parquet", "dump.lammpstrj", "FAILED")
+             if (Path(run_dir) / n).exists()]
+    return ", ".join(names) if names else "none yet"
+
+
+def _last_thermo_step(run_dir: Path | None) -> int | None:
+    if run_dir is None:
+        return None
+    from selfprop.engine import parse_log
+
+    try:
+        df = parse_log(Path(run_dir) / "log.lammps")
+    except RunError:
+        return None
+    return int(df["step"].iloc[-1]) if "step" in df and len(df) else None
+
+
+def _scene_json(run_dir: Path | None) -> dict[str, Any]:
+    """The run's scene.json (what the deck was made from), or {} if unreadable."""
+    if run_dir is None:
+        return {}
+    try:
+        data: dict[str, Any] = json.loads((Path(run_dir) / "scene.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return data
+
+
+def _overlap_limit(run_dir: Path | None) -> str:
+    try:
+        return f"run.overlap_limit = {_scene_json(run_dir)['scene']['run']['overlap_limit']:g} R"
+    except (KeyError, TypeError, ValueError):
+        return "run.overlap_limit"
+
+
+def _n_disks(run_dir: Path | None) -> str:
+    try:
+        return str(int(_scene_json(run_dir)["derived"]["N"]))
+    except (KeyError, TypeError, ValueError):
+        return "N"
+
+
+def _num(text: str) -> str:
+    try:
+        return f"{float(text):.4g}"
+    except ValueError:
+        return text
+
+
+def tripped(error: BaseException | str, run_dir: str | Path | None = None) -> GuardTripped | None:
+    """The guard that stopped a run, read from its LAMMPS error message; None if no guard did."""
+    text = str(error)
+    d = Path(run_dir) if run_dir is not None else getattr(error, "run_dir", None)
+    d = Path(d) if d is not None else None
+    m = _HALT.search(text)
+    if m and m.group(1) in GUARD_CAUSES:
+        cause = GUARD_CAUSES[m.group(1)]
+        step = int(m.group(2))
+        try:
+            value: float | None = float(m.group(3))
+        except ValueError:
+            value = None
+        if cause == "overlap beyond limit":
+            detail = f"largest overlap {_num(m.group(3))} R above {_overlap_limit(d)}"
+        elif cause == "non-finite energy":
+            detail = "E = kinetic + elastic is NaN or infinite"
+        else:
+            detail = f"{_num(m.group(3))} of {_n_disks(d)} disks left in the box"
+        return GuardTripped(cause, step, value, d, detail)
+    m = _LOST.search(text)
+    if m:
+        last = _last_thermo_step(d)
+        return GuardTripped("disk left the box", last, float(m.group(2)), d,
+                            f"{int(m.group(1)) - int(m.group(2))} of {m.group(1)} disks lost, "
+                            f"detected at thermo output after step {last}")
+    if _NONNUMERIC.search(text):
+        last = _last_thermo_step(d)
+        return GuardTripped("non-finite energy", last, None, d,
+                            f"LAMMPS found non-numeric coordinates after step {last}")
+    return None
+
+
+def raise_if_tripped(error: BaseException, run_dir: str | Path | None = None) -> None:
+    """Re-raise a failed run's error as GuardTripped when a guard caused it (else do nothing)."""
+    g = tripped(error, run_dir)
+    if g is not None:
+        raise g from error
+
+
+def preflight(scene: Scene) -> None:
+    """Checks that need the initial state, beyond scene.validate.
+
+    A head-on collision at relative speed w reaches the overlap w/sqrt(2Y) (pairs) or
+    w/sqrt(Y) (walls) when undamped; with the fastest initial disk at speed v0 the worst
+    case is the larger of 2 v0/sqrt(2Y) and v0/sqrt(Y), i.e. v0/sqrt(Y)*sqrt(2).
+    """
+    from selfprop.initial import make_state
+
+    state = make_state(scene)
+    if len(state.velocities) == 0:
+        return
+    v0 = float(np.max(np.linalg.norm(state.velocities, axis=1)))
+    if not math.isfinite(v0):
+        raise SceneError("disks.velocities", "...", "contain a non-finite value", "give finite velocities")
+    Y, R, limit = scene.contact.Y, scene.disks.R, scene.run.overlap_limit
+    overlap = v0 * math.sqrt(2.0 / Y) / R
+    if overlap > limit:
+        y_needed = 2.0 * (v0 / (limit * R)) ** 2
+        raise SceneError(
+            "contact.Y", Y,
+            f"lets a head-on collision at the initial speed {v0:.4g} overlap {overlap:.3g} R, "
+            f"above run.overlap_limit = {limit:g} R",
+            f"raise Y to at least {y_needed:.3g} or lower the initial speed",
+        )
+
+
+def run_guarded(scene: Scene, directory: str | Path, **kwargs: Any) -> dict[str, Any]:
+    """:func:`selfprop.run.run_scene` after :func:`preflight`, with guard trips as GuardTripped."""
+    from selfprop.run import run_scene
+
+    preflight(scene)
+    try:
+        return run_scene(scene, directory, **kwargs)
+    except RunError as exc:
+        raise_if_tripped(exc, directory)
+        raise
+
+
+@dataclass(frozen=True)
+class Balance:
+    """Energy bookkeeping of a run from its thermo table."""
+
+    injected: float  # integral of P_in dt
+    dissipated: float  # integral of P_diss dt
+    delta_E: float  # E(end) - E(start)
+
+    @property
+    def residual(self) -> float:
+        """(injected - dissipated - delta_E) / injected: 0 for exact integration."""
+        return (self.injected - self.dissipated - self.delta_E) / self.injected if self.injected else math.nan
+
+
+def energy_balance(df: pd.DataFrame, t_start: float = 0.0) -> Balance:
+    """Integrals of the interval-averaged powers P_in_avg, P_diss_avg from t_start on.
+
+    Each thermo row's averages cover the interval since the previous row, so the
+    integral is a sum of averages times interval lengths; it is exact when
+    ``run.sample_every = 1`` and a sampled estimate otherwise.
+    """
+    rows = df[df["time"] >= t_start - 1e-12].reset_index(drop=True)
+    if len(rows) < 2:
+        raise ValueError(f"fewer than 2 thermo rows after t = {t_start}: run longer or print thermo more often")
+    dt = np.diff(rows["time"].to_numpy())
+    p_in = float(np.sum(rows["P_in_avg"].to_numpy()[1:] * dt))
+    p_out = float(np.sum(rows["P_diss_avg"].to_numpy()[1:] * dt))
+    return Balance(p_in, p_out, float(rows["E"].iloc[-1] - rows["E"].iloc[0]))
