@@ -1,8 +1,9 @@
 """From a scene to a LAMMPS deck: data file, input script and scene.json.
 
 Templates are Jinja2 with layered loaders: a user directory (if given) is searched
-before the packaged ``selfprop/templates``, so a user template can extend
-``deck.lmp.j2`` and override single blocks.
+before the packaged ``selfprop/templates``, so a user ``deck.lmp.j2`` replaces the
+packaged one; it can ``{% extends "selfprop/deck.lmp.j2" %}`` and override single
+blocks (the packaged templates are also reachable under the ``selfprop/`` prefix).
 """
 
 from __future__ import annotations
@@ -40,10 +41,17 @@ def _g(x: Any) -> str:
 
 
 def environment(template_dirs: list[Path] | None = None) -> jinja2.Environment:
-    loaders: list[jinja2.BaseLoader] = [jinja2.FileSystemLoader([str(d) for d in template_dirs or []])]
+    """Jinja environment: user directories first, then the packaged templates, which are
+    also reachable as ``selfprop/<name>`` so that a user ``deck.lmp.j2`` can
+    ``{% extends "selfprop/deck.lmp.j2" %}`` without extending itself."""
     import selfprop.templates
 
-    loaders.append(jinja2.FileSystemLoader(str(Path(selfprop.templates.__file__).parent)))
+    packaged = jinja2.FileSystemLoader(str(Path(selfprop.templates.__file__).parent))
+    loaders: list[jinja2.BaseLoader] = [
+        jinja2.FileSystemLoader([str(d) for d in template_dirs or []]),
+        packaged,
+        jinja2.PrefixLoader({"selfprop": packaged}),
+    ]
     env = jinja2.Environment(
         loader=jinja2.ChoiceLoader(loaders),
         trim_blocks=True,
@@ -145,7 +153,9 @@ def write_deck(
     info = {
         "scene": scene.to_dict(),
         "identity": scene.identity(),
-        "derived": {**params.to_dict(), "C": scene.C, "init": scene.init},
+        "derived": {
+            **params.to_dict(), "C": scene.C, "init": scene.init,
+        },
         "versions": provenance(),
         "reproduce": command or f"cd {d} && lmp -in {DECK_NAME}",
     }

@@ -1,6 +1,18 @@
 """Initial states: random sequential adsorption, lattices, explicit states; data files.
 
-Every random choice comes from one ``numpy.random.Generator`` seeded by the scene.
+Every random choice is seeded by the scene. Positions and velocities draw from two
+independent streams spawned from ``disks.seed``, so the velocities do not depend on
+how many RSA candidates the positions consumed.
+
+Reach of each generator in a box with walls (centres at least R from every wall):
+
+* RSA saturates near C = 0.547 in an infinite plane and approaches it algebraically
+  slowly; a scene may ask for up to ``RSA_MAX_C`` = 0.52 (reached for 5 of 5 seeds at
+  L = 20, 25 and 40, in under a second each). Walls lower the reach of small boxes
+  (about 0.50 at L = 10-15): there :func:`rsa_positions` fails with the C it reached;
+* the square lattice holds floor(Lx/2R) * floor(Ly/2R) disks: C = pi/4 exactly when
+  L/2R is an integer, less otherwise (:func:`square_capacity`);
+* the triangular lattice approaches 0.907 only in large boxes (:func:`triangular_capacity`).
 """
 
 from __future__ import annotations
@@ -17,6 +29,10 @@ from selfprop.mapping import LammpsParams
 from selfprop.scene import Scene
 
 Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+#: relative slack on lattice spacing tests: a lattice of disks exactly in contact is allowed
+_TOUCH = 1e-12
 
 
 @dataclass(frozen=True)
@@ -25,51 +41,100 @@ class State:
     velocities: Array  # (N, 2)
 
 
-class _Grid:
-    """Cell list of side >= 2R holding at most 4 non-overlapping centres per cell."""
+def _streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """Independent generators for positions and velocities."""
+    pos_seq, vel_seq = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(pos_seq), np.random.default_rng(vel_seq)
 
-    SLOTS = 4
+
+# ------------------------------------------------------------------------ RSA
+class _Grid:
+    """Cell list of placed disks; cells have sides >= 2R, so overlaps lie in the 3x3 block."""
 
     def __init__(self, lx: float, ly: float, R: float, periodic: bool) -> None:
-        self.lx, self.ly, self.periodic = lx, ly, periodic
+        self.periodic = periodic
         self.nx = max(1, int(lx // (2 * R)))
         self.ny = max(1, int(ly // (2 * R)))
         self.cx, self.cy = lx / self.nx, ly / self.ny
-        # padded by one cell on each side so that neighbour look-ups need no bounds checks
-        self.cells = np.full((self.nx + 2, self.ny + 2, self.SLOTS), -1, dtype=np.int64)
-        self.fill = np.zeros((self.nx + 2, self.ny + 2), dtype=np.int64)
+        # Two centres in one half-open square of side 2R/sqrt(2) are closer than 2R, so a
+        # cell holds at most one disk per such sub-square.
+        sub = 2 * R / math.sqrt(2)
+        self.slots = math.ceil(self.cx / sub) * math.ceil(self.cy / sub)
+        self.cells = np.full((self.nx * self.ny, self.slots), -1, dtype=np.int64)
+        self.fill = np.zeros(self.nx * self.ny, dtype=np.int64)
 
-    def cell_of(self, p: Array) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        ix = np.minimum((p[:, 0] // self.cx).astype(np.int64), self.nx - 1) + 1
-        iy = np.minimum((p[:, 1] // self.cy).astype(np.int64), self.ny - 1) + 1
+    def cell_of(self, p: Array) -> tuple[IntArray, IntArray]:
+        ix = np.clip((p[:, 0] // self.cx).astype(np.int64), 0, self.nx - 1)
+        iy = np.clip((p[:, 1] // self.cy).astype(np.int64), 0, self.ny - 1)
         return ix, iy
 
-    def insert(self, idx: int, ix: int, iy: int) -> None:
-        k = self.fill[ix, iy]
-        self.cells[ix, iy, k] = idx
-        self.fill[ix, iy] = k + 1
-        if self.periodic:
-            # mirror into the padding so that wrapped neighbours are found directly
-            for jx in {ix} | ({self.nx + 1} if ix == 1 else set()) | ({0} if ix == self.nx else set()):
-                for jy in {iy} | ({self.ny + 1} if iy == 1 else set()) | ({0} if iy == self.ny else set()):
-                    if (jx, jy) != (ix, iy):
-                        kk = self.fill[jx, jy]
-                        self.cells[jx, jy, kk] = idx
-                        self.fill[jx, jy] = kk + 1
+    def clear(self, cand: Array, placed: Array, d2min: float, lx: float, ly: float) -> NDArray[np.bool_]:
+        """For each candidate: True if it overlaps no placed disk."""
+        ix, iy = self.cell_of(cand)
+        ok = np.ones(len(cand), dtype=bool)
+        used = int(self.fill.max(initial=0))
+        for dx in (-1, 0, 1):
+            jx = ix + dx
+            # walls: clipping repeats a cell already tested, which is harmless
+            jx = jx % self.nx if self.periodic else np.clip(jx, 0, self.nx - 1)
+            for dy in (-1, 0, 1):
+                jy = iy + dy
+                jy = jy % self.ny if self.periodic else np.clip(jy, 0, self.ny - 1)
+                cell = jx * self.ny + jy
+                for s in range(used):
+                    idx = self.cells[cell, s]
+                    d = placed[idx] - cand
+                    if self.periodic:
+                        d[:, 0] -= lx * np.round(d[:, 0] / lx)
+                        d[:, 1] -= ly * np.round(d[:, 1] / ly)
+                    hit = (idx >= 0) & (np.einsum("kd,kd->k", d, d) < d2min)
+                    ok &= ~hit
+        return ok
 
-    def neighbours(self, ix: NDArray[np.int64], iy: NDArray[np.int64]) -> NDArray[np.int64]:
-        """Indices (or -1) of the disks in the 3x3 cells around each candidate: (K, 36)."""
-        off = np.array([-1, 0, 1])
-        jx = (ix[:, None, None] + off[None, :, None]).repeat(3, axis=2)
-        jy = (iy[:, None, None] + off[None, None, :]).repeat(3, axis=1)
-        return self.cells[jx, jy].reshape(len(ix), -1)
+    def insert(self, first: int, p: Array) -> None:
+        """Add disks first, first+1, ... at positions p (vectorised over shared cells)."""
+        if len(p) == 0:
+            return
+        ix, iy = self.cell_of(p)
+        cid = ix * self.ny + iy
+        order = np.argsort(cid, kind="stable")
+        cs = cid[order]
+        starts = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
+        counts = np.diff(np.r_[starts, len(cs)])
+        rank = np.arange(len(cs)) - np.repeat(starts, counts)
+        slot = self.fill[cs] + rank
+        if slot.max() >= self.slots:
+            raise RuntimeError("RSA cell list overflow: placed disks overlap (a bug in rsa_positions)")
+        self.cells[cs, slot] = first + order
+        self.fill[cs[starts]] += counts
 
 
-def _min_image(d: Array, lx: float, ly: float) -> Array:
-    d = d.copy()
-    d[..., 0] -= lx * np.round(d[..., 0] / lx)
-    d[..., 1] -= ly * np.round(d[..., 1] / ly)
-    return d
+def _first_come(sp: Array, R: float, lx: float, ly: float, periodic: bool) -> NDArray[np.bool_]:
+    """Which candidates survive, in order, against earlier accepted ones of the same batch."""
+    from scipy.spatial import cKDTree
+
+    accepted = np.ones(len(sp), dtype=bool)
+    if len(sp) < 2:
+        return accepted
+    tree = cKDTree(np.mod(sp, (lx, ly)) if periodic else sp, boxsize=(lx, ly) if periodic else None)
+    pairs = tree.query_pairs(2 * R * (1 - 1e-15), output_type="ndarray")
+    if len(pairs) == 0:
+        return accepted
+    pairs = np.sort(pairs, axis=1)
+    pairs = pairs[np.lexsort((pairs[:, 0], pairs[:, 1]))]
+    # walk the later member of each conflicting pair in candidate order: few per batch
+    js, starts = np.unique(pairs[:, 1], return_index=True)
+    ends = np.r_[starts[1:], len(pairs)]
+    for j, a, b in zip(js.tolist(), starts.tolist(), ends.tolist(), strict=True):
+        if accepted[pairs[a:b, 0]].any():
+            accepted[j] = False
+    return accepted
+
+
+#: survivors per batch, as a fraction of the disks the free area holds: keeps
+#: within-batch conflicts (resolved one by one) to a few per cent
+_BATCH_FILL = 0.1
+_MAX_BATCH = 1 << 17
 
 
 def rsa_positions(
@@ -78,9 +143,12 @@ def rsa_positions(
 ) -> Array:
     """Random sequential adsorption of n disks of radius R.
 
-    Candidates are drawn in batches and tested against the placed disks through a cell
-    list (vectorised), then against earlier candidates of the same batch in order, so the
-    result is exactly sequential RSA on the candidate stream.
+    Candidates are the rows of ``rng.random((K, 2))`` scaled to the region where centres
+    may lie (at least R from each wall, or the whole periodic box). Each is accepted if
+    it overlaps no disk accepted before it. Candidates are tested in batches (against the
+    placed disks through a cell list, then against earlier accepted candidates of their
+    batch), and batching does not change the result: it is exactly sequential RSA on the
+    candidate stream. Raises SceneError when n disks are not placed in max_attempts trials.
     """
     if periodic and (lx < 4 * R or ly < 4 * R):
         raise SceneError("box.L", min(lx, ly), "is too small for a periodic RSA box", "use a box of at least 4R")
@@ -88,95 +156,148 @@ def rsa_positions(
     wx, wy = (lx, ly) if periodic else (lx - 2 * R, ly - 2 * R)
     if wx < 0 or wy < 0:
         raise SceneError("box.L", min(lx, ly), "leaves no room for a disk", "make the box larger than 2R")
+    max_attempts = max_attempts if max_attempts is not None else 20_000 * n + 2_000_000
     grid = _Grid(lx, ly, R, periodic)
-    pos = np.empty((n, 2))
-    placed = 0
-    attempts = 0
-    max_attempts = max_attempts if max_attempts is not None else 2000 * n + 100_000
+    pos = np.zeros((n, 2))
     d2min = (2 * R) ** 2
-    # positions of placed disks, with a far-away sentinel at index -1 for empty slots
-    store = np.full((n + 1, 2), 1e30)
+    per_batch = max(16, int(_BATCH_FILL * max(wx * wy, 1.0) / (math.pi * (2 * R) ** 2)))
+    placed = attempts = 0
+    p_acc = 1.0
     while placed < n:
-        if attempts > max_attempts:
-            C = placed * math.pi * R * R / (lx * ly)
+        if attempts >= max_attempts:
+            c_placed = placed * math.pi * R * R / (lx * ly)
             raise SceneError(
-                "disks.C", n * math.pi * R * R / (lx * ly),
-                f"could not be reached by RSA ({placed} of {n} disks placed, C = {C:.3f}, after {attempts} trials)",
+                "disks.C", round(n * math.pi * R * R / (lx * ly), 6),
+                f"is out of RSA's reach in this box ({placed} of {n} disks placed, C = {c_placed:.3f}, "
+                f"after {attempts} trials)",
                 'use init = "square" or "triangular", or lower C',
             )
-        k = int(min(max(64, 2 * (n - placed)), 200_000))
-        cand = np.column_stack([lo + wx * rng.random(k), lo + wy * rng.random(k)])
+        want = min(n - placed, per_batch)
+        k = int(min(_MAX_BATCH, max_attempts - attempts, max(64, math.ceil(1.2 * want / p_acc))))
+        u = rng.random((k, 2))
+        cand = np.column_stack([lo + wx * u[:, 0], lo + wy * u[:, 1]])
         attempts += k
-        ix, iy = grid.cell_of(cand)
-        nb = grid.neighbours(ix, iy)
-        d = store[nb] - cand[:, None, :]
-        if periodic:
-            d = _min_image(d, lx, ly)
-        ok = np.all(np.einsum("kjd,kjd->kj", d, d) >= d2min, axis=1)
-        surv = np.flatnonzero(ok)
-        if len(surv) == 0:
-            continue
+        surv = np.flatnonzero(grid.clear(cand, pos, d2min, lx, ly))
         sp = cand[surv]
-        # conflicts among the survivors of this batch, resolved in candidate order
-        from scipy.spatial import cKDTree
-
-        box = (lx, ly) if periodic else None
-        tree = cKDTree(np.mod(sp, (lx, ly)) if periodic else sp, boxsize=box)
-        pairs = tree.query_pairs(2 * R, output_type="ndarray")
-        accepted = np.ones(len(sp), dtype=bool)
-        if len(pairs):
-            later: dict[int, list[int]] = {}
-            for a, b in pairs:
-                i, j = (a, b) if a < b else (b, a)
-                later.setdefault(int(j), []).append(int(i))
-            for j in sorted(later):
-                if any(accepted[i] for i in later[j]):
-                    accepted[j] = False
-        for p, pix, piy in zip(sp[accepted], ix[surv][accepted], iy[surv][accepted], strict=True):
-            if placed >= n:
-                break
-            pos[placed] = p
-            store[placed] = p
-            grid.insert(placed, int(pix), int(piy))
-            placed += 1
+        new = sp[_first_come(sp, R, lx, ly, periodic)][: n - placed]
+        # acceptance rate, floored so that one empty batch does not blow up the next
+        p_acc = max(len(new) / k, 0.25 / k)
+        pos[placed : placed + len(new)] = new
+        grid.insert(placed, new)
+        placed += len(new)
     return pos
 
 
+# ------------------------------------------------------------------- lattices
+def _fits(side: float, R: float) -> int:
+    """How many disk diameters fit along a side (exact contacts allowed)."""
+    return math.floor(side / (2 * R) * (1 + _TOUCH))
+
+
+def square_capacity(lx: float, ly: float, R: float) -> int:
+    """Largest number of disks a square lattice places in an lx x ly box."""
+    return _fits(lx, R) * _fits(ly, R)
+
+
+def _square_layout(n: int, lx: float, ly: float, R: float) -> tuple[int, int] | None:
+    """(columns, rows) of the roomiest square-ish lattice holding n disks, or None."""
+    kx, ky = _fits(lx, R), _fits(ly, R)
+    best: tuple[float, int, int] | None = None
+    for nx in range(1, kx + 1):
+        ny = math.ceil(n / nx)
+        if ny > ky:
+            continue
+        gap = min(lx / nx, ly / ny)
+        if best is None or gap > best[0] * (1 + _TOUCH):
+            best = (gap, nx, ny)
+    return None if best is None else (best[1], best[2])
+
+
 def square_positions(n: int, lx: float, ly: float, R: float) -> Array:
-    """n centres on a square lattice filling the box (rows of equal spacing)."""
-    nx = math.ceil(math.sqrt(n * lx / ly))
-    ny = math.ceil(n / nx)
+    """n centres on a square lattice filling the box: nx x ny cells of equal size, one
+    centre per cell (the last row partly filled), the layout with the widest spacing."""
+    layout = _square_layout(n, lx, ly, R)
+    if layout is None:
+        kx, ky = _fits(lx, R), _fits(ly, R)
+        cmax = kx * ky * math.pi * R * R / (lx * ly)
+        raise SceneError(
+            "disks.N", n, f"exceeds the {kx} x {ky} = {kx * ky} sites of a square lattice in this "
+            f"{lx:g} x {ly:g} box (C <= {cmax:.4f})", 'lower C or use init = "triangular"',
+        )
+    nx, ny = layout
     sx, sy = lx / nx, ly / ny
-    if min(sx, sy) < 2 * R * (1 - 1e-12):
-        raise SceneError("disks.N", n, f"does not fit a {nx}x{ny} square lattice in this box",
-                         'lower C or use init = "triangular"')
     ii = np.arange(n)
     return np.column_stack([(ii % nx + 0.5) * sx, (ii // nx + 0.5) * sy])
 
 
+def _triangular_spacing(nrow: int, ncol: int, lx: float, ly: float, R: float) -> tuple[float, float, float]:
+    """(nearest distance, a, h) of nrow rows of ncol disks spanning the box.
+
+    Rows run along x, h apart; centres in a row are a apart and odd rows are shifted by
+    a/2; the outermost centres touch the walls (lie R from them)."""
+    wx, wy = lx - 2 * R, ly - 2 * R
+    if nrow == 1:
+        a = wx / (ncol - 1) if ncol > 1 else math.inf
+        h = math.inf
+    else:
+        a = wx / (ncol - 0.5)
+        h = wy / (nrow - 1)
+    dist = [math.inf]
+    if ncol > 1:
+        dist.append(a)
+    if nrow > 1:
+        dist.append(math.hypot(0.5 * a, h))
+    if nrow > 2:
+        dist.append(2 * h)
+    return min(dist), a, h
+
+
+def _max_rows(ly: float, R: float) -> int:
+    # rows two apart are 2h >= 2R apart, so at most (ly - 2R)/R + 1 rows
+    return int(max(ly - 2 * R, 0.0) / R * (1 + _TOUCH)) + 1
+
+
+def triangular_capacity(lx: float, ly: float, R: float) -> int:
+    """Largest number of disks the triangular lattice of :func:`triangular_positions` places."""
+    best = 0
+    dmin = 2 * R * (1 - _TOUCH)
+    for nrow in range(1, _max_rows(ly, R) + 1):
+        # the spacing shrinks with ncol: step down from the most a row could hold
+        ncol = _fits(lx, R) + 1
+        while ncol >= 1 and _triangular_spacing(nrow, ncol, lx, ly, R)[0] < dmin:
+            ncol -= 1
+        best = max(best, nrow * ncol)
+    return best
+
+
 def triangular_positions(n: int, lx: float, ly: float, R: float) -> Array:
     """n centres on a triangular lattice (rows along x, odd rows shifted by half a
-    spacing), stretched to touch the walls; the fewest rows that fit are used."""
-    for nrow in range(1, int(ly // (math.sqrt(3) * R)) + 2):
+    spacing) stretched to touch the walls; of the row counts that fit, the one with the
+    widest nearest-neighbour distance (closest to equilateral)."""
+    dmin = 2 * R * (1 - _TOUCH)
+    best: tuple[float, int, int, float, float] | None = None
+    for nrow in range(1, min(n, _max_rows(ly, R)) + 1):
         ncol = math.ceil(n / nrow)
-        a = (lx - 2 * R) / (ncol - 0.5) if ncol > 1 else math.inf
-        h = (ly - 2 * R) / (nrow - 1) if nrow > 1 else math.inf
-        if a < 2 * R * (1 - 1e-12):
-            continue
-        # nearest neighbours in adjacent rows are (a/2, h) apart
-        if nrow > 1 and (min(a, lx) / 2) ** 2 + h**2 < (2 * R) ** 2 * (1 - 1e-12):
-            break
-        ii = np.arange(n)
-        row, col = ii // ncol, ii % ncol
-        ax = a if ncol > 1 else 0.0
-        x = R + (col + 0.5 * (row % 2)) * ax if ncol > 1 else np.full(n, lx / 2)
-        y = R + row * h if nrow > 1 else np.full(n, ly / 2)
-        return np.column_stack([x, y])
-    raise SceneError("disks.N", n, "does not fit a triangular lattice in this box", "lower C")
+        dist, a, h = _triangular_spacing(nrow, ncol, lx, ly, R)
+        if dist >= dmin and (best is None or dist > best[0] * (1 + _TOUCH)):
+            best = (dist, nrow, ncol, a, h)
+    if best is None:
+        cap = triangular_capacity(lx, ly, R)
+        raise SceneError(
+            "disks.N", n, f"exceeds the {cap} disks a triangular lattice places in this {lx:g} x {ly:g} box "
+            f"(C <= {cap * math.pi * R * R / (lx * ly):.4f})", "lower C",
+        )
+    _, nrow, ncol, a, h = best
+    ii = np.arange(n)
+    row, col = ii // ncol, ii % ncol
+    x = R + (col + 0.5 * (row % 2)) * a if ncol > 1 or nrow > 1 else np.full(n, 0.5 * lx)
+    y = R + row * h if nrow > 1 else np.full(n, 0.5 * ly)
+    return np.column_stack([x, y]).astype(np.float64)
 
 
+# ------------------------------------------------------------------ velocities
 def initial_velocities(scene: Scene, n: int, rng: np.random.Generator) -> Array:
-    """Random directions at the scene's speed, all at rest, or all identical (+x)."""
+    """Random directions at the scene's speed (nonzero), all at rest, or all identical (+x)."""
     mode, v0 = scene.disks.init_velocity, scene.disks.init_speed
     if mode == "rest":
         return np.zeros((n, 2))
@@ -187,52 +308,56 @@ def initial_velocities(scene: Scene, n: int, rng: np.random.Generator) -> Array:
 
 
 def check_overlaps(pos: Array, scene: Scene) -> None:
-    """Explicit states: no disk may overlap a wall or another disk."""
+    """Explicit states: no disk may overlap a wall or another disk (contact is allowed)."""
     R, lx, ly = scene.disks.R, scene.box.lx, scene.box.ly
     periodic = scene.box.walls == "periodic"
     if not periodic:
         bad = np.flatnonzero((pos[:, 0] < R) | (pos[:, 0] > lx - R) | (pos[:, 1] < R) | (pos[:, 1] > ly - R))
         if len(bad):
             i = int(bad[0])
-            raise SceneError(f"disks.positions[{i}]", pos[i].tolist(), f"overlaps a wall (R = {R:g}, box {lx:g} x {ly:g})",
+            raise SceneError(f"disks.positions[{i}]", pos[i].tolist(),
+                             f"overlaps a wall (R = {R:g}, box {lx:g} x {ly:g})",
                              "keep centres at least R from every wall")
     else:
         bad = np.flatnonzero((pos[:, 0] < 0) | (pos[:, 0] >= lx) | (pos[:, 1] < 0) | (pos[:, 1] >= ly))
         if len(bad):
             i = int(bad[0])
-            raise SceneError(f"disks.positions[{i}]", pos[i].tolist(), "is outside the box", "give centres inside [0, L)")
+            raise SceneError(f"disks.positions[{i}]", pos[i].tolist(), "is outside the periodic box",
+                             "give centres inside [0, L)")
     from scipy.spatial import cKDTree
 
     tree = cKDTree(np.mod(pos, (lx, ly)) if periodic else pos, boxsize=(lx, ly) if periodic else None)
     pairs = tree.query_pairs(2 * R * (1 - 1e-9), output_type="ndarray")
     if len(pairs):
-        i, j = (int(x) for x in pairs[0])
+        i, j = sorted(int(x) for x in pairs[0])
         raise SceneError(f"disks.positions[{j}]", pos[j].tolist(), f"overlaps disk {i} at {pos[i].tolist()}",
                          f"keep centres at least 2R = {2 * R:g} apart")
 
 
 def make_state(scene: Scene) -> State:
-    rng = np.random.default_rng(scene.disks.seed)
+    """Positions and velocities of the scene's initial state (validated, seeded)."""
+    pos_rng, vel_rng = _streams(scene.disks.seed)
     n, lx, ly, R = scene.N, scene.box.lx, scene.box.ly, scene.disks.R
     init = scene.init
     if init == "explicit":
-        pos = np.asarray(scene.disks.positions, dtype=float)
+        pos = np.asarray(scene.disks.positions, dtype=float).reshape(-1, 2)
         check_overlaps(pos, scene)
     elif init == "rsa":
-        pos = rsa_positions(n, lx, ly, R, rng, periodic=scene.box.walls == "periodic")
+        pos = rsa_positions(n, lx, ly, R, pos_rng, periodic=scene.box.walls == "periodic")
     elif init == "square":
         pos = square_positions(n, lx, ly, R)
     else:
         pos = triangular_positions(n, lx, ly, R)
     if scene.disks.velocities is not None:
-        vel = np.asarray(scene.disks.velocities, dtype=float)
+        vel = np.asarray(scene.disks.velocities, dtype=float).reshape(-1, 2)
     else:
-        vel = initial_velocities(scene, n, rng)
+        vel = initial_velocities(scene, n, vel_rng)
     return State(pos, vel)
 
 
+# ------------------------------------------------------------------ data file
 def write_data_file(path: Path, state: State, params: LammpsParams, title: str) -> None:
-    """LAMMPS data file, atom_style sphere: id type diameter density x y z."""
+    """LAMMPS data file, atom_style sphere: id type diameter density x y z; velocities."""
     n = len(state.positions)
     lines = [
         f"LAMMPS data file: {title}",
@@ -247,7 +372,8 @@ def write_data_file(path: Path, state: State, params: LammpsParams, title: str) 
         "Atoms # sphere",
         "",
     ]
-    d, rho = params.diameter, params.density
+    d = params.diameter
+    rho = params.density
     lines += [
         f"{i + 1} 1 {d:.17g} {rho:.17g} {x:.17g} {y:.17g} 0" for i, (x, y) in enumerate(state.positions)
     ]

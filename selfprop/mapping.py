@@ -38,7 +38,9 @@ Two LAMMPS 22Jul2025 quirks, measured here (tests/test_physics.py):
 The drive F_i = m a v_i/|v_i| is ``fix selfprop a`` (mass taken per atom), or
 ``fix propel/self velocity m*a`` (a force, so the mass enters).
 
-In 2D LAMMPS gives a sphere-style atom the mass density * pi r^2 (mass per area).
+The data file's density column: LAMMPS 22Jul2025 ``read_data`` gives a sphere-style
+atom the mass density * (4/3) pi r^3 even in 2D (measured, tests/test_initial.py), so
+density = m / ((4/3) pi R^3) makes every disk weigh m.
 """
 
 from __future__ import annotations
@@ -94,7 +96,7 @@ class LammpsParams:
     # disks
     N: int
     diameter: float
-    density: float  # mass per area (2D)
+    density: float  # data-file density: m / ((4/3) pi R^3), see the module docstring
     mass: float
     # box
     xlo: float
@@ -149,7 +151,7 @@ def to_lammps(scene: Scene) -> LammpsParams:
     return LammpsParams(
         N=scene.N,
         diameter=2.0 * R,
-        density=m / (math.pi * R * R),
+        density=m / (4.0 / 3.0 * math.pi * R**3),
         mass=m,
         xlo=0.0,
         xhi=scene.box.lx,

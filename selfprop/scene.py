@@ -14,9 +14,11 @@ import hashlib
 import json
 import math
 import tomllib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from selfprop.errors import SceneError
 
@@ -26,6 +28,9 @@ SEED_MAX = 900_000_000
 #: Packing fractions each initial-state generator reaches. RSA saturates near 0.547
 #: for disks, but the approach to saturation is algebraically slow, so RSA is
 #: offered up to RSA_MAX_C; auto switches to the square lattice at AUTO_LATTICE_C.
+#: Walls lower RSA's reach in small boxes (measured in 10^6 trials: about 0.50 at
+#: L = 10-15, 0.44 at L = 5): there the generator itself fails, naming the C it reached.
+#: Lattices are also checked against what fits the box (selfprop.initial *_capacity).
 RSA_SATURATION_C = 0.547
 RSA_MAX_C = 0.52
 AUTO_LATTICE_C = 0.5
@@ -49,7 +54,7 @@ DUMP_FIELDS = ("id", "type", "radius", "mass", "x", "y", "z", "vx", "vy", "vz", 
 
 
 def _fields(cls: type) -> list[str]:
-    return list(cls.__dataclass_fields__)
+    return [f.name for f in fields(cls)]
 
 
 @dataclass
@@ -232,7 +237,7 @@ def scene_from_dict(data: dict[str, Any]) -> Scene:
     if unknown:
         raise SceneError(
             unknown[0], data[unknown[0]], "is not a scene section",
-            f"valid sections: {', '.join(f'[{s}]' for s in SECTIONS)}",
+            f"valid top-level keys: name, {', '.join(f'[{s}]' for s in SECTIONS)}",
         )
     parts: dict[str, Any] = {}
     for section, cls in SECTIONS.items():
@@ -290,6 +295,50 @@ def _flag(key: str, value: Any) -> bool:
     return value
 
 
+def _len(value: Any) -> int | str:
+    return len(value) if isinstance(value, list) else "?"
+
+
+def _pairs(key: str, value: Any, form: str) -> None:
+    """A list of 2-vectors of numbers; a bad entry is named by its index."""
+    if not isinstance(value, list) or not value:
+        raise SceneError(key, value if not isinstance(value, list) else "[]",
+                         f"must be a non-empty list of {form} pairs", f"write {key.split('.')[-1]} = [{form}, ...]")
+    for i, p in enumerate(value):
+        if not (isinstance(p, list) and len(p) == 2
+                and all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in p)):
+            raise SceneError(f"{key}[{i}]", p, f"is not a {form} pair of finite numbers", f"write it as {form}")
+
+
+def _check_reach(scene: Scene) -> None:
+    """C within what the chosen initial state generator reaches, in general and in this box."""
+    from selfprop.initial import square_capacity, triangular_capacity
+
+    d, b = scene.disks, scene.box
+    key, value = ("disks.C", d.C) if d.C is not None else ("disks.N", d.N)
+    C, init, R = scene.C, scene.init, d.R
+    limits = {
+        "rsa": (RSA_MAX_C, f"RSA saturates near {RSA_SATURATION_C} and slows down long before; "
+                f"offered up to C = {RSA_MAX_C}", 'use init = "square" or "triangular"'),
+        "square": (SQUARE_MAX_C, "a square lattice of disks cannot exceed pi/4 = 0.785", 'use init = "triangular"'),
+        "triangular": (TRIANGULAR_MAX_C, "a triangular lattice cannot exceed 0.907", "lower C"),
+        "explicit": (TRIANGULAR_MAX_C, "no packing of disks exceeds 0.907", "lower C"),
+    }
+    cmax, why, fix = limits[init]
+    if C > cmax:
+        raise SceneError(key, value, f"gives C = {C:.4f} beyond what init = {init!r} reaches ({why})", fix)
+    capacity = {"square": square_capacity, "triangular": triangular_capacity}.get(init)
+    if capacity is not None:
+        nmax = capacity(b.lx, b.ly, R)
+        if scene.N > nmax:
+            raise SceneError(
+                key, value,
+                f"gives N = {scene.N}, more than the {nmax} disks (C = {nmax * math.pi * R * R / b.area:.4f}) "
+                f"a {init} lattice places in this {b.lx:g} x {b.ly:g} box with R = {R:g}",
+                fix if init == "square" else "lower C or enlarge the box",
+            )
+
+
 def tc_undamped(Y: float) -> float:
     """Undamped binary contact time pi/sqrt(2Y): the scale of every dt rule."""
     return math.pi / math.sqrt(2.0 * Y)
@@ -342,55 +391,52 @@ def validate(scene: Scene) -> None:
     _number("disks.init_speed", d.init_speed, positive=True)
     seed = _integer("disks.seed", d.seed)
     if not 1 <= seed <= SEED_MAX:
-        raise SceneError("disks.seed", seed, f"is outside LAMMPS's seed range 1..{SEED_MAX}", "pick a seed in that range")
+        raise SceneError("disks.seed", seed, f"is outside LAMMPS's seed range 1..{SEED_MAX}",
+                         "pick a seed in that range")
 
     if d.positions is not None:
-        if not isinstance(d.positions, list) or not all(
-            isinstance(p, list) and len(p) == 2 and all(isinstance(x, int | float) for x in p)
-            for p in d.positions
-        ):
-            raise SceneError("disks.positions", d.positions, "must be a list of [x, y] pairs", "write positions = [[1.0, 2.0], ...]")
+        _pairs("disks.positions", d.positions, "[x, y]")
         if d.N is not None and d.N != len(d.positions):
-            raise SceneError("disks.N", d.N, f"disagrees with the {len(d.positions)} positions given", "drop N or make it match")
+            raise SceneError("disks.N", d.N, f"disagrees with the {len(d.positions)} positions given",
+                             "drop N or make it match")
+        if init not in ("auto", "explicit"):
+            raise SceneError("disks.init", init, "ignores the positions given",
+                             'use init = "explicit" (or "auto"), or drop positions')
         if d.N is None:
             d.N = len(d.positions)
     if init == "explicit" and d.positions is None:
         raise SceneError("disks.init", init, "needs positions", "give [disks] positions = [[x, y], ...]")
     if d.velocities is not None:
         if d.positions is None:
-            raise SceneError("disks.velocities", "...", "needs explicit positions", "give positions as well, or drop velocities")
-        if len(d.velocities) != len(d.positions) or not all(
-            isinstance(v, list) and len(v) == 2 and all(isinstance(x, int | float) for x in v) for v in d.velocities
-        ):
-            raise SceneError("disks.velocities", "...", "must be one [vx, vy] pair per position", "give as many velocities as positions")
+            raise SceneError("disks.velocities", f"<{_len(d.velocities)} entries>", "needs explicit positions",
+                             "give positions as well, or drop velocities")
+        _pairs("disks.velocities", d.velocities, "[vx, vy]")
+        if len(d.velocities) != len(d.positions):
+            raise SceneError("disks.velocities", f"<{len(d.velocities)} entries>",
+                             f"must hold one [vx, vy] pair per position ({len(d.positions)})",
+                             "give as many velocities as positions")
 
     if d.N is None and d.C is None:
         raise SceneError("disks.N", None, "is missing, and so is C", "give N (number of disks) or C (packing fraction)")
     if d.N is not None:
         _integer("disks.N", d.N, minimum=1)
+    step = math.pi * R**2 / b.area
     if d.C is not None:
         C = _number("disks.C", d.C, positive=True)
-        if d.N is not None:
-            step = math.pi * R**2 / b.area
-            if abs(d.N * step - C) > 0.5 * step + 1e-12:
-                raise SceneError(
-                    "disks.N", d.N,
-                    f"disagrees with C = {C:g} in this box (C gives N = {round(C / step)})",
-                    "give only one of N and C",
-                )
-    C_eff = scene.C
-    limits = {
-        "rsa": (RSA_MAX_C, f"RSA saturates near {RSA_SATURATION_C} and slows down long before; "
-                f"offered up to C = {RSA_MAX_C}", 'use init = "square" or "triangular"'),
-        "square": (SQUARE_MAX_C, "a square lattice of disks cannot exceed pi/4 = 0.785", 'use init = "triangular"'),
-        "triangular": (TRIANGULAR_MAX_C, "a triangular lattice cannot exceed 0.907", "lower C"),
-        "explicit": (TRIANGULAR_MAX_C, "no packing of disks exceeds 0.907", "lower C"),
-    }
-    cmax, why, fix = limits[scene.init]
-    if C_eff > cmax:
-        key = "disks.C" if d.C is not None else "disks.N"
-        raise SceneError(key, d.C if d.C is not None else d.N,
-                         f"gives C = {C_eff:.4f} beyond what init = {scene.init!r} reaches ({why})", fix)
+        if d.N is None and round(C / step) < 1:
+            raise SceneError("disks.C", d.C, f"gives fewer than one disk in this {b.lx:g} x {b.ly:g} box",
+                             "raise C or enlarge the box")
+        if d.N is not None and abs(d.N * step - C) > 0.5 * step + 1e-12:
+            raise SceneError(
+                "disks.N", d.N,
+                f"disagrees with C = {C:g} in this box (C gives N = {round(C / step)})",
+                "give only one of N and C",
+            )
+    _check_reach(scene)
+    if scene.init == "explicit":
+        from selfprop.initial import check_overlaps
+
+        check_overlaps(np.asarray(d.positions, dtype=float).reshape(-1, 2), scene)
 
     # contact
     Y = _number("contact.Y", c.Y, positive=True)
@@ -405,7 +451,7 @@ def validate(scene: Scene) -> None:
     if c.gn >= gcrit and not c.allow_overdamped:
         raise SceneError(
             "contact.gamma_n" if c.gamma_n is not None else "contact.gamma", c.gn,
-            f"is at or above critical damping sqrt(2Y) = {gcrit:.4g}: disks would not bounce",
+            f"is at or above critical damping sqrt(2Y) = {gcrit:.4g} (disks would not bounce)",
             "lower gamma, raise Y, or set allow_overdamped = true",
         )
 
@@ -428,11 +474,13 @@ def validate(scene: Scene) -> None:
             f"(tc = pi/sqrt(2Y) = {tc:.4g})",
             f'use a smaller dt such as "tc/{DEFAULT_DT_FRACTION:g}" (or a smaller Y: softer disks, longer contacts)',
         )
-    if 2.0 * c.gn * dt > MAX_DAMPING_STEP and not r.allow_large_dt:
+    # both dashpots relax a pair's relative velocity at the rate 2*gamma
+    g_max, g_name = max((c.gn, "gamma_n"), (c.gs, "gamma_s"))
+    if 2.0 * g_max * dt > MAX_DAMPING_STEP and not r.allow_large_dt:
         raise SceneError(
-            "run.dt", r.dt, f"is {dt:.4g}, so 2*gamma_n*dt = {2 * c.gn * dt:.3g} exceeds {MAX_DAMPING_STEP} "
+            "run.dt", r.dt, f"is {dt:.4g}, so 2*{g_name}*dt = {2 * g_max * dt:.3g} exceeds {MAX_DAMPING_STEP} "
             "(the dashpot decay time is not resolved)",
-            f"use dt <= {MAX_DAMPING_STEP / (2 * c.gn):.4g}",
+            f"use dt <= {MAX_DAMPING_STEP / (2 * g_max):.4g}",
         )
     _number("run.t_equil", r.t_equil, nonneg=True)
     _number("run.t_measure", r.t_measure, nonneg=True)
@@ -446,13 +494,15 @@ def validate(scene: Scene) -> None:
     _choice("run.integrator", r.integrator, INTEGRATORS)
     ov = _number("run.overlap_limit", r.overlap_limit, positive=True)
     if ov >= 1.0:
-        raise SceneError("run.overlap_limit", ov, "must be below 1 (an overlap of R puts a centre on the rim)", "use e.g. 0.5")
+        raise SceneError("run.overlap_limit", ov, "must be below 1 (an overlap of R puts a centre on the rim)",
+                         "use e.g. 0.5")
 
     # output
     _integer("output.dump_every", o.dump_every, minimum=0)
     _integer("output.restart_every", o.restart_every, minimum=0)
     if not isinstance(o.dump_fields, list) or not o.dump_fields:
-        raise SceneError("output.dump_fields", o.dump_fields, "must be a non-empty list", 'write dump_fields = ["id", "x", "y", "z", "vx", "vy", "vz"]')
+        raise SceneError("output.dump_fields", o.dump_fields, "must be a non-empty list",
+                         'write dump_fields = ["id", "x", "y", "z", "vx", "vy", "vz"]')
     for f in o.dump_fields:
         if f not in DUMP_FIELDS:
             raise SceneError("output.dump_fields", f, "is not a dump field", f"use among: {', '.join(DUMP_FIELDS)}")
