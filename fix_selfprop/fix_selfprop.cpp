@@ -1,9 +1,16 @@
 /* ----------------------------------------------------------------------
-   fix selfprop: F_i = m_i * a * v_i / |v_i| on every atom of the group.
+   fix ID group selfprop a [vmin V] [rest none | rest random SEED]
+
+   F_i = m_i * a * v_i / |v_i| on every atom of the group.
 
    The acceleration modulus a is mass independent, so the force uses the
    per-atom mass (rmass) when the atom style has one, else the per-type mass.
-   Global scalar: injected power sum_i F_i . v_i (extensive).
+   A disk with |v_i| <= vmin (default 1e-7) has no direction: with rest none
+   (default) it gets no force; with rest random SEED it gets m_i * a along an
+   in-plane angle hashed from (SEED, atom id, step), the same on any number of
+   ranks. Either way it is counted in the global vector's [1].
+   Global scalar: injected power sum_i F_i . v_i (extensive), with the velocities
+   the force was computed from (the half-step ones inside a Verlet run).
    Global vector: [0] the same power, [1] number of atoms with |v| <= vmin.
 ------------------------------------------------------------------------- */
 
