@@ -178,3 +178,22 @@ def test_scaling_law_recovers_exponents() -> None:
     assert law.alpha == pytest.approx(-1.5, abs=1e-9)
     assert law.beta == pytest.approx(-0.5, abs=1e-9)
     assert law.n == 9
+
+
+def test_sweep_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from selfprop.cli import main
+
+    scene = tmp_path / "base.toml"
+    scene.write_text(
+        '[box]\nL = 6.0\n[disks]\nN = 12\nseed = 3\n[contact]\nY = 2.0e4\ngamma = 1.0\n'
+        '[run]\nt_equil = 0.2\nt_measure = 0.3\ndt = "tc/25"\nthermo_every = 50\n'
+    )
+    sweep = tmp_path / "s.toml"
+    sweep.write_text('base = "base.toml"\n[grid]\n"drive.a" = [1.0]\n[continuation]\nvalues = [1.0, 2.0]\n')
+    assert main(["sweep", str(sweep), "-o", str(tmp_path / "out"), "--workers", "1"]) == 0
+    assert "3 steps" in capsys.readouterr().out
+    bad = tmp_path / "bad.toml"
+    bad.write_text('base = "base.toml"\n[grid]\n"drive.speed" = [1.0]\n')
+    assert main(["sweep", str(bad), "-o", str(tmp_path / "out2")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "drive.speed" in err[0] and "valid [drive] keys" in err[0]
