@@ -95,7 +95,7 @@ def make_plan(mode: str) -> Plan:
     plan.sweeps["phase"] = SweepSpec(
         "phase", base_scene(),
         {"box.L": [15.0, 20.0] if quick else [15.0, 20.0, 25.0],
-         "disks.C": [0.3, 0.45] if quick else [0.2, 0.3, 0.4, 0.5],
+         "disks.C": [0.3, 0.375, 0.45] if quick else [0.2, 0.3, 0.4, 0.5],
          "drive.a": [0.5, 1.0]},
         "contact.gamma", gammas, "up_down")
     plan.sweeps["state"] = SweepSpec(
