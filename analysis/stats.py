@@ -3,7 +3,14 @@
 * :func:`integrated_autocorr_time` -- Sokal's self-consistent window (c = 5);
 * :func:`mean_with_error` -- mean and its standard error sqrt(2 tau var / n);
 * :func:`blocking_error` -- Flyvbjerg-Petersen blocking, an independent estimate;
-* :func:`mser_truncation` -- the transient to discard (MSER-5, White 1997).
+* :func:`mser_truncation` -- the transient to discard (MSER-5, White 1997);
+* :func:`error_uncertainty` -- the relative uncertainty of a :func:`mean_with_error` error bar.
+
+Measured on AR(1) series of known variance (tests/test_analysis_stats.py): with
+n >= 400 tau the Sokal error is within 2 % of the exact standard error of the mean (it is
+biased low by the mean subtraction in the autocorrelation, about 2 tau c / n), each single
+estimate scattering by the :func:`error_uncertainty` it states (about 10 % for n = 420 tau);
+blocking is biased lower (about 6 % at n = 420 tau), as its plateau is declared early.
 
 All take 1-D arrays and return plain floats; none assumes a sampling interval.
 """
@@ -84,6 +91,18 @@ def mean_with_error(x: ArrayLike) -> Estimate:
     var = float(a.var(ddof=1))
     err = math.sqrt(2.0 * tau * var / n)
     return Estimate(float(a.mean()), err, tau, n)
+
+
+def error_uncertainty(tau: float, n: int, c: float = 5.0) -> float:
+    """Relative standard deviation of the error bar sqrt(2 tau var / n) of :func:`mean_with_error`.
+
+    Madras & Sokal (1988): var(tau_hat) ~ 2 (2 W + 1) tau^2 / n for the window W ~ c tau,
+    and the error bar goes as sqrt(tau), so its relative scatter is half that of tau_hat.
+    """
+    if n <= 0:
+        raise ValueError(f"n = {n} samples: need at least one")
+    window = max(c * tau, 1.0)
+    return 0.5 * math.sqrt(2.0 * (2.0 * window + 1.0) / n)
 
 
 def blocking_error(x: ArrayLike) -> tuple[float, list[float]]:

@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+
+from selfprop.errors import SceneError
 from selfprop.workflows.phase import (
     Transition,
     add_phases,
@@ -19,8 +21,6 @@ from selfprop.workflows.phase import (
     transition,
 )
 from selfprop.workflows.sweep import build_chains, run_sweep, sweep_from_dict
-
-from selfprop.errors import SceneError
 
 # small and soft, so each step costs a fraction of a second
 BASE = {
@@ -124,10 +124,10 @@ def test_dask_scheduler_runs_the_same_tasks(tmp_path: Path) -> None:
 def _chain(gammas: list[float], orders_up: list[float], orders_down: list[float]) -> pd.DataFrame:
     rows = []
     for g, o in zip(gammas, orders_up, strict=True):
-        rows.append({"chain": "c", "direction": "up", "gamma": g, "abs_order": o, "abs_order_err": 0.01,
+        rows.append({"chain": "c", "direction": "up", "gamma": g, "order": o, "order_err": 0.01,
                      "L": 15.0, "C": 0.45, "a": 1.0, "Y": 1e5})
     for g, o in zip(gammas[-2::-1], orders_down, strict=True):
-        rows.append({"chain": "c", "direction": "down", "gamma": g, "abs_order": o, "abs_order_err": 0.01,
+        rows.append({"chain": "c", "direction": "down", "gamma": g, "order": o, "order_err": 0.01,
                      "L": 15.0, "C": 0.45, "a": 1.0, "Y": 1e5})
     return pd.DataFrame(rows)
 
@@ -135,7 +135,8 @@ def _chain(gammas: list[float], orders_up: list[float], orders_down: list[float]
 def test_phase_rule() -> None:
     assert phase_of(0.6, 0.05) == "vortex"
     assert phase_of(0.08, 0.02) == "disordered"
-    assert phase_of(0.26, 0.1) == "vortex"  # undecided within 2 sigma: the mean decides
+    assert phase_of(-0.6, 0.05) == "vortex"  # either sense of rotation
+    assert phase_of(0.26, 0.1) == "vortex"  # undetermined within 2 sigma: the mean decides
     assert phase_of(math.nan, 0.1) == "undecided"
 
 
@@ -161,7 +162,7 @@ def test_state_equation_recovers_c0_exactly() -> None:
     A, k = 12.0, 1.0 / 0.8
     En = A * (1 / C - k)
     t = pd.DataFrame({"C": C, "En": En, "En_err": 0.01 * En, "a": 1.0, "phase": "disordered"})
-    fit = state_equation(add_phases(t.assign(abs_order=0.05, abs_order_err=0.01)))
+    fit = state_equation(add_phases(t.assign(order=0.05, order_err=0.01)))
     assert fit.C0 == pytest.approx(0.8, rel=1e-9)
     assert fit.slope == pytest.approx(A, rel=1e-9)
     assert fit.C0_err < 1e-6

@@ -1,7 +1,7 @@
 """The study's results from sweep tables: phases, gamma_c, the state equation, scaling laws.
 
 Inputs are the per-step rows of :func:`selfprop.workflows.sweep.run_sweep` (one row per
-run with ``abs_order``, ``abs_order_err``, ``E``, ``E_err``, ``N``, ``C``, ``L``, ``a``,
+run with ``order``, ``order_err``, ``E``, ``E_err``, ``N``, ``C``, ``L``, ``a``,
 ``gamma``, ``direction``, ``chain``). Everything here is a pure function of such tables.
 """
 
@@ -14,28 +14,33 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-#: A run is in the vortex phase when the time average of |order| exceeds this by more
-#: than two standard errors. In the disordered phase |order| is the mean modulus of a
-#: fluctuating quantity of zero mean, about 0.05-0.15 for N = 100-400 disks here; a
-#: single vortex gives 0.4-0.9 (see docs/reproduction.md).
-VORTEX_THRESHOLD = 0.25
+from selfprop.analysis.steady import ORDER_THRESHOLD, Z
+
+#: The phase rule of analysis/steady.py: vortex when |<order>| exceeds the threshold by
+#: Z standard errors, disordered when it stays below by as much (one rule, one place).
+VORTEX_THRESHOLD = ORDER_THRESHOLD
 
 
-def phase_of(abs_order: float, abs_order_err: float, threshold: float = VORTEX_THRESHOLD) -> str:
-    """'vortex', 'disordered', or 'undecided' when |order| is within 2 sigma of the threshold."""
-    if not np.isfinite(abs_order):
+def phase_of(order: float, order_err: float, threshold: float = VORTEX_THRESHOLD) -> str:
+    """The phase of a run from its signed <order> and error (analysis/steady.py's rule).
+
+    A sweep must put every step on one side of gamma_c, so a step the rule leaves
+    undetermined (|<order>| within Z sigma of the threshold) is assigned by its mean;
+    only a non-finite order stays 'undecided'."""
+    if not np.isfinite(order):
         return "undecided"
-    err = abs_order_err if np.isfinite(abs_order_err) else 0.0
-    if abs_order - 2 * err > threshold:
+    m = abs(order)
+    err = order_err if np.isfinite(order_err) else 0.0
+    if m - Z * err > threshold:
         return "vortex"
-    if abs_order + 2 * err < threshold:
+    if m + Z * err < threshold:
         return "disordered"
-    return "vortex" if abs_order > threshold else "disordered"
+    return "vortex" if m > threshold else "disordered"
 
 
 def add_phases(table: pd.DataFrame, threshold: float = VORTEX_THRESHOLD) -> pd.DataFrame:
     t = table.copy()
-    t["phase"] = [phase_of(o, e, threshold) for o, e in zip(t["abs_order"], t["abs_order_err"], strict=True)]
+    t["phase"] = [phase_of(o, e, threshold) for o, e in zip(t["order"], t["order_err"], strict=True)]
     return t
 
 
@@ -59,7 +64,7 @@ def transition(steps: pd.DataFrame, direction: str, threshold: float = VORTEX_TH
     """gamma_c along one direction of one chain.
 
     Up: the first gamma (raising) at which the vortex phase appears; down: the first
-    gamma (lowering) at which it has gone. gamma_c is where <|order|> crosses the
+    gamma (lowering) at which it has gone. gamma_c is where |<order>| crosses the
     threshold, interpolated linearly between the bracketing steps; its error combines
     the bracket width (uniform: width/sqrt(12)) with the statistical errors of the two
     bracketing orders propagated through the interpolation.
@@ -72,8 +77,8 @@ def transition(steps: pd.DataFrame, direction: str, threshold: float = VORTEX_TH
     if len(s) < 2:
         return None
     g = s["gamma"].to_numpy(float)
-    o = s["abs_order"].to_numpy(float)
-    oe = s["abs_order_err"].to_numpy(float)
+    o = np.abs(s["order"].to_numpy(float))
+    oe = s["order_err"].to_numpy(float)
     phases = [phase_of(x, e, threshold) for x, e in zip(o, oe, strict=True)]
     target = "vortex" if direction == "up" else "disordered"
     first = s.iloc[0]

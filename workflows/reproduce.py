@@ -24,6 +24,9 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from selfprop.deck import provenance
+from selfprop.run import write_json
 from selfprop.workflows.phase import (
     VORTEX_THRESHOLD,
     add_phases,
@@ -40,9 +43,6 @@ from selfprop.workflows.sweep import (
     execute_chains,
     physics_version,
 )
-
-from selfprop.deck import provenance
-from selfprop.run import write_json
 
 Y_DEFAULT = 1.0e5
 
@@ -407,8 +407,8 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path) 
                 report["figures"][fig] = fig_snapshot(
                     d / "dump.lammpstrj", out, fig,
                     rf"N = 400, L = 25, a = 1, $\gamma$ = {gamma:g}: {label} "
-                    rf"($\langle|\Phi|\rangle$ = {r['abs_order']:.2f})")
-        report["snapshots"] = snaps[["gamma", "abs_order", "abs_order_err", "E", "E_err", "phase"]].to_dict("records")
+                    rf"($|\langle\Phi\rangle|$ = {abs(r['order']):.2f})")
+        report["snapshots"] = snaps[["gamma", "order", "order_err", "E", "E_err", "phase"]].to_dict("records")
 
     # Fig. 6: gamma_c of every chain, both legs
     trans = [t.to_dict() for t in transitions(tables["phase"])] + \
@@ -454,7 +454,7 @@ def report_markdown(r: dict[str, Any]) -> str:
         f"Protocol: Y = {p['Y']:g}, dt = {p['dt']}, each gamma step {p['t_equil']:g} time units of transient "
         f"then {p['t_measure']:g} of measurement, continuing from the previous step's state; gamma grid "
         f"{p['gamma_grid'][0]:g} to {p['gamma_grid'][-1]:g} in {len(p['gamma_grid'])} steps; a run is a vortex "
-        f"when <|order|> exceeds {p['vortex_threshold']} by 2 sigma (order = sum r x v / sum |r||v|).",
+        f"when |<order>| exceeds {p['vortex_threshold']} by 2 sigma (order = sum r x v / sum |r||v|).",
         "",
         "## Figure 1: energy against dissipation",
         "![fig1](fig1.png)",
@@ -495,7 +495,7 @@ def report_markdown(r: dict[str, Any]) -> str:
         "",
     ]
     for s in r.get("snapshots", []):
-        lines.append(f"- gamma = {s['gamma']:g}: <|order|> = {_f(s['abs_order'])} ± {_f(s['abs_order_err'])}, "
+        lines.append(f"- gamma = {s['gamma']:g}: <order> = {_f(s['order'])} ± {_f(s['order_err'])}, "
                      f"phase {s['phase']}")
     lines += [
         "",

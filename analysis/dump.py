@@ -1,0 +1,433 @@
+"""LAMMPS ``dump custom`` text files, read frame by frame with bounded memory.
+
+Any 2D LAMMPS run's dump works, not only selfprop's: it needs the columns ``id``, a
+position pair (``x y``, ``xu yu`` or scaled ``xs ys``) and ``vx vy``; ``radius`` and
+``mass`` are used when present. The box of every frame comes from the file's
+``BOX BOUNDS`` lines, and its boundary flags (``ff`` = walls, ``pp`` = periodic) tell the
+observables which edges are walls.
+
+Two engines return the same :class:`Frame` objects:
+
+* ``"mdanalysis"`` -- MDAnalysis's LAMMPSDUMP reader
+  (:class:`MDAnalysis.coordinates.LAMMPS.DumpReader`), the reference. It parses atom
+  lines in Python (about 0.12 s per frame at 20 000 disks here) and needs a full
+  ``x y z`` triple.
+* ``"columnar"`` (the default) -- each frame's atom block is parsed by pyarrow's CSV
+  reader (pandas' whitespace parser for padded formats), 3x (400 disks) to 17x (20 000)
+  faster (docs/benchmarks-analysis.md); tests check it against the reference frame by frame.
+
+Both start with :func:`scan_dump`, one pass over the file that records where each frame
+starts and checks that it is complete (n atom lines, each ended by a newline). The file is
+memory-mapped and only one frame is parsed at a time, so a dump larger than RAM is fine.
+A last frame cut off mid-write (a run killed while dumping) is dropped with a
+:class:`~selfprop.analysis.errors.TruncatedDumpWarning`; a damaged frame in the middle
+of the file, an empty file or missing columns raise
+:class:`~selfprop.analysis.errors.InputError`.
+
+Positions are measured from the box's lower corner (MDAnalysis's convention): a frame's
+box is ``[0, lx] x [0, ly]`` and its centre ``(lx/2, ly/2)``; ``origin`` keeps the file's
+``(xlo, ylo)``.
+"""
+
+from __future__ import annotations
+
+import io
+import mmap
+import warnings
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.csv as pacsv
+
+from selfprop.analysis.errors import InputError, TruncatedDumpWarning
+
+ENGINES = ("columnar", "mdanalysis")
+
+#: position columns LAMMPS can write, in the order MDAnalysis's reader prefers them
+POSITION_CONVENTIONS = (("x", "y", "z"), ("xs", "ys", "zs"), ("xu", "yu", "zu"), ("xsu", "ysu", "zsu"))
+REQUIRED = ("id", "x", "y", "vx", "vy")
+_HEADER_ITEMS = {"TIMESTEP": 1, "NUMBER OF ATOMS": 1, "BOX BOUNDS": 3, "TIME": 1, "UNITS": 1}
+
+
+@dataclass(frozen=True)
+class FrameHeader:
+    """Where a frame lies in the file and what its header says."""
+
+    step: int
+    n_atoms: int
+    bounds: tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
+    boundary: tuple[str, str, str]  # e.g. ("ff", "ff", "pp")
+    columns: tuple[str, ...]
+    start: int  # byte offset of the frame's first ITEM line
+    atoms: int  # byte offset of its first atom line
+    end: int  # byte offset just past its last atom line
+
+    @property
+    def lengths(self) -> tuple[float, float]:
+        (xlo, xhi), (ylo, yhi), _ = self.bounds
+        return xhi - xlo, yhi - ylo
+
+    @property
+    def periodic(self) -> tuple[bool, bool]:
+        return self.boundary[0] == "pp", self.boundary[1] == "pp"
+
+
+@dataclass(frozen=True)
+class DumpIndex:
+    """The complete frames of a dump file, in file order."""
+
+    path: Path
+    frames: tuple[FrameHeader, ...]
+    truncated: bool  # a cut-off last frame was dropped
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return self.frames[0].columns
+
+    @property
+    def n_atoms(self) -> int:
+        return self.frames[0].n_atoms
+
+    @property
+    def steps(self) -> np.ndarray:
+        return np.array([f.step for f in self.frames], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One snapshot: arrays sorted by atom id, positions from the box's lower corner."""
+
+    step: int
+    lx: float
+    ly: float
+    origin: tuple[float, float]
+    periodic: tuple[bool, bool]
+    ids: np.ndarray  # (n,) int64
+    positions: np.ndarray  # (n, 2) float64, in [0, lx] x [0, ly]
+    velocities: np.ndarray  # (n, 2) float64
+    radius: np.ndarray | None  # (n,) or None when not dumped
+    mass: np.ndarray | None  # (n,) or None when not dumped
+
+    @property
+    def n(self) -> int:
+        return int(self.ids.size)
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        return 0.5 * self.lx, 0.5 * self.ly
+
+    @property
+    def walls(self) -> tuple[bool, bool]:
+        """Which directions are closed by walls at the box edges (non-periodic)."""
+        return not self.periodic[0], not self.periodic[1]
+
+
+# ----------------------------------------------------------------------- scanning
+def _problem(path: Path, problem: str, fix: str) -> InputError:
+    return InputError("dump file", str(path), problem, fix)
+
+
+def _position_columns(columns: tuple[str, ...]) -> tuple[str, str, str] | None:
+    for conv in POSITION_CONVENTIONS:
+        if conv[0] in columns and conv[1] in columns:
+            return conv
+    return None
+
+
+def check_columns(path: Path, columns: tuple[str, ...]) -> None:
+    """Raise InputError naming every required column the dump lacks."""
+    missing = [c for c in ("id", "vx", "vy") if c not in columns]
+    if _position_columns(columns) is None:
+        missing[1:1] = ["x", "y"]
+    if missing:
+        raise _problem(
+            path, f"lacks the column(s) {', '.join(missing)} (it has: {' '.join(columns)})",
+            "dump at least 'id x y vx vy', e.g. dump d all custom 1000 dump.lammpstrj id radius x y z vx vy vz",
+        )
+
+
+def scan_dump(path: str | Path) -> DumpIndex:
+    """Index the complete frames of a dump (one pass; warns if the last frame was cut off)."""
+    p = Path(path)
+    if p.suffix in (".gz", ".bz2", ".xz"):
+        raise _problem(p, "is compressed", "decompress it first (e.g. gunzip); the reader maps the file into memory")
+    try:
+        fh = open(p, "rb")
+    except FileNotFoundError:
+        raise _problem(p, "does not exist",
+                       "give the path of a LAMMPS dump custom file or of a run directory") from None
+    except IsADirectoryError:
+        raise _problem(p, "is a directory",
+                       "give the dump file inside it, or pass the directory to 'selfprop analyze'") from None
+    except OSError as exc:
+        raise _problem(p, f"cannot be read ({exc.strerror})", "check its permissions") from None
+    with fh:
+        size = p.stat().st_size
+        if size == 0:
+            raise _problem(p, "is empty (0 bytes): no frame to analyse",
+                           "check that the run dumped (dump_every > 0) and reached its first dump step")
+        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+            frames, truncated, reason = _scan(p, mm, size)
+    if not frames:
+        raise _problem(p, f"holds no complete frame ({reason})",
+                       "the run stopped before its first dump finished; rerun it or use a longer run")
+    check_columns(p, frames[0].columns)
+    if truncated:
+        last = frames[-1]
+        warnings.warn(
+            f"{p}: the last frame after step {last.step} is incomplete ({reason}): it was cut off "
+            f"mid-write; reading the {len(frames)} complete frame(s) before it",
+            TruncatedDumpWarning,
+            stacklevel=2,
+        )
+    return DumpIndex(p, tuple(frames), truncated)
+
+
+def _scan(p: Path, mm: mmap.mmap, size: int) -> tuple[list[FrameHeader], bool, str]:
+    frames: list[FrameHeader] = []
+    pos = 0
+    while pos < size:
+        mm.seek(pos)
+        header = _read_header(p, mm, pos)
+        if isinstance(header, str):
+            return frames, True, header
+        step, n_atoms, bounds, boundary, columns, atoms = header
+        # atom lines never contain "ITEM:", so the next one starts the next frame
+        nxt = mm.find(b"ITEM:", atoms)
+        end = size if nxt < 0 else nxt
+        block = mm[atoms:end]
+        lines = block.count(b"\n")
+        if lines == n_atoms and (n_atoms == 0 or block.endswith(b"\n")):
+            frames.append(FrameHeader(step, n_atoms, bounds, boundary, columns, pos, atoms, end))
+            pos = end
+            continue
+        if nxt >= 0 or lines > n_atoms:
+            raise _problem(
+                p, f"frame at step {step} (byte {pos}) has {lines} atom lines where its header says {n_atoms}",
+                "the file is damaged mid-way (two runs writing one dump?); cut it before that frame",
+            )
+        if lines < n_atoms:
+            return frames, True, f"{lines} complete atom lines of {n_atoms}"
+        # n complete atom lines, then the cut-off first bytes of another frame
+        cut = block.rindex(b"\n") + 1
+        frames.append(FrameHeader(step, n_atoms, bounds, boundary, columns, pos, atoms, atoms + cut))
+        return frames, True, "a cut-off header"
+    return frames, False, ""
+
+
+HeaderTuple = tuple[int, int, tuple[tuple[float, float], tuple[float, float], tuple[float, float]],
+                    tuple[str, str, str], tuple[str, ...], int]
+
+
+def _read_header(p: Path, mm: mmap.mmap, pos: int) -> HeaderTuple | str:
+    """Parse ITEM lines up to ``ITEM: ATOMS``; a string return says where the file was cut."""
+    step: int | None = None
+    n_atoms: int | None = None
+    bounds: list[tuple[float, float]] = []
+    boundary: tuple[str, ...] = ("pp", "pp", "pp")
+    while True:
+        raw = mm.readline()
+        if not raw.endswith(b"\n"):
+            return "a cut-off header"
+        line = raw.decode("ascii", errors="replace").strip()
+        if not line.startswith("ITEM:"):
+            if not bounds and step is None and pos == 0:
+                raise _problem(p, f"does not start with 'ITEM: TIMESTEP' (first line: {line[:60]!r})",
+                               "give a LAMMPS text dump written by 'dump custom' (not a data, log or binary file)")
+            raise _problem(p, f"has an unexpected line {line[:60]!r} at byte {mm.tell() - len(raw)}",
+                           "the file is damaged; cut it before that frame")
+        item = line[5:].strip()
+        if item.startswith("ATOMS"):
+            columns = tuple(item.split()[1:])
+            if step is None or n_atoms is None or len(bounds) != 3:
+                raise _problem(p, f"has a frame header without TIMESTEP, NUMBER OF ATOMS or BOX BOUNDS (byte {pos})",
+                               "give a dump written by LAMMPS 'dump custom'")
+            b = (bounds[0], bounds[1], bounds[2])
+            flags = (*boundary, "pp", "pp", "pp")[:3]
+            return step, n_atoms, b, (flags[0], flags[1], flags[2]), columns, mm.tell()
+        key = next((k for k in _HEADER_ITEMS if item.startswith(k)), None)
+        if key is None:
+            raise _problem(p, f"has an ITEM line this reader does not know: {line[:60]!r}",
+                           "dump with 'dump custom' (TIMESTEP, NUMBER OF ATOMS, BOX BOUNDS, ATOMS)")
+        values = []
+        for _ in range(_HEADER_ITEMS[key]):
+            raw = mm.readline()
+            if not raw.endswith(b"\n"):
+                return "a cut-off header"
+            values.append(raw.decode("ascii", errors="replace").split())
+        try:
+            if key == "TIMESTEP":
+                step = int(values[0][0])
+            elif key == "NUMBER OF ATOMS":
+                n_atoms = int(values[0][0])
+            elif key == "BOX BOUNDS":
+                words = item.split()[2:]
+                if "xy" in words:
+                    raise _problem(p, "has a triclinic box", "the disk observables need an orthogonal box")
+                boundary = tuple(words) if words else boundary
+                bounds = [(float(v[0]), float(v[1])) for v in values]
+        except (ValueError, IndexError):
+            raise _problem(p, f"has an unreadable {key} value {values!r} at byte {pos}",
+                           "the file is damaged; cut it before that frame") from None
+
+
+# ------------------------------------------------------------------------ reading
+def iter_frames(
+    source: str | Path | DumpIndex, *, engine: str = "columnar", start: int = 0,
+    stop: int | None = None, every: int = 1,
+) -> Iterator[Frame]:
+    """Frames ``start:stop:every`` of a dump (a path or the :class:`DumpIndex` of one)."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine = {engine!r} is not a dump engine; use one of {', '.join(ENGINES)}")
+    if every < 1:
+        raise ValueError(f"every = {every} must be >= 1 (1 reads every frame)")
+    index = source if isinstance(source, DumpIndex) else scan_dump(source)
+    chosen = range(len(index))[start:stop:every]
+    if engine == "columnar":
+        return _iter_columnar(index, chosen)
+    return _iter_mdanalysis(index, chosen)
+
+
+def read_frame(source: str | Path | DumpIndex, i: int, *, engine: str = "columnar") -> Frame:
+    """Frame ``i`` (negative counts from the end) of a dump."""
+    index = source if isinstance(source, DumpIndex) else scan_dump(source)
+    n = len(index)
+    if not -n <= i < n:
+        raise IndexError(f"frame {i} does not exist: the dump has {n} complete frame(s)")
+    j = i % n
+    return next(iter_frames(index, engine=engine, start=j, stop=j + 1))
+
+
+def _frame(h: FrameHeader, ids: np.ndarray, pos: np.ndarray, vel: np.ndarray,
+           radius: np.ndarray | None, mass: np.ndarray | None) -> Frame:
+    lx, ly = h.lengths
+    (xlo, _), (ylo, _), _ = h.bounds
+    return Frame(h.step, lx, ly, (xlo, ylo), h.periodic, ids, pos, vel, radius, mass)
+
+
+def _iter_columnar(index: DumpIndex, chosen: range) -> Iterator[Frame]:
+    p = index.path
+    with open(p, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        for i in chosen:
+            h = index.frames[i]
+            check_columns(p, h.columns)
+            yield _parse_block(p, h, mm[h.atoms : h.end])
+
+
+def _parse_block(p: Path, h: FrameHeader, block: bytes) -> Frame:
+    cols = h.columns
+    conv = _position_columns(cols)
+    assert conv is not None  # check_columns
+    names = ["id", conv[0], conv[1], "vx", "vy"] + [c for c in ("radius", "mass") if c in cols]
+    use = [cols.index(c) for c in names]
+    n = h.n_atoms
+    table = _read_table(block, use, len(cols), n)
+    if table is None:
+        raise _problem(p, f"frame at step {h.step} has non-numeric or non-finite values in {' '.join(names)}",
+                       "the run blew up (NaN) or the file is damaged; analyse the frames before it")
+    order = np.argsort(table[:, 0], kind="stable")
+    t = table[order]
+    pos = t[:, 1:3].copy()
+    (xlo, xhi), (ylo, yhi), _ = h.bounds
+    if conv[0].startswith("xs"):
+        pos *= np.array([xhi - xlo, yhi - ylo])
+    else:
+        pos -= np.array([xlo, ylo])
+    extra = {name: t[:, k] for k, name in enumerate(names) if k >= 5}
+    return _frame(h, t[:, 0].astype(np.int64), pos, t[:, 3:5].copy(), extra.get("radius"), extra.get("mass"))
+
+
+def _read_table(block: bytes, use: list[int], ncols: int, n: int) -> np.ndarray | None:
+    """Columns ``use`` of n atom lines of ``ncols`` values, in that order; None if they are
+    not all finite numbers."""
+    if n == 0:
+        return np.empty((0, len(use)))
+    first = block[: block.index(b"\n")]
+    # LAMMPS separates values by one space. A padded 'dump_modify format' needs the
+    # whitespace splitter; a padded later line has more fields and fails the fast tries.
+    padded = first.startswith((b" ", b"\t")) or b"  " in first or b"\t" in first
+    tries: list[Callable[[], np.ndarray]] = [lambda: _read_whitespace(block, use)]
+    if not padded:
+        tries[:0] = [lambda: _read_arrow(block, use, ncols), lambda: _read_pandas(block, use, " ")]
+    for attempt in tries:
+        try:
+            arr = attempt()
+        except (ValueError, pa.ArrowException, pd.errors.ParserError, pd.errors.EmptyDataError):
+            continue
+        if arr.shape == (n, len(use)) and np.all(np.isfinite(arr)):
+            return arr
+    return None
+
+
+def _read_arrow(block: bytes, use: list[int], ncols: int) -> np.ndarray:
+    """pyarrow's CSV reader: about 3x faster than pandas on 400-disk frames, as fast at 20 000."""
+    names = [f"c{i}" for i in range(ncols)]
+    table = pacsv.read_csv(
+        pa.py_buffer(block),
+        read_options=pacsv.ReadOptions(column_names=names, use_threads=False),
+        parse_options=pacsv.ParseOptions(delimiter=" "),
+        convert_options=pacsv.ConvertOptions(include_columns=[names[i] for i in use],
+                                             column_types={names[i]: pa.float64() for i in use}),
+    )
+    return np.column_stack([table.column(k).to_numpy() for k in range(len(use))])
+
+
+def _read_pandas(block: bytes, use: list[int], sep: str) -> np.ndarray:
+    df = pd.read_csv(io.BytesIO(block), sep=sep, header=None, usecols=use, engine="c", dtype=np.float64)
+    return df[use].to_numpy()
+
+
+def _read_whitespace(block: bytes, use: list[int]) -> np.ndarray:
+    return _read_pandas(block, use, r"\s+")
+
+
+def _iter_mdanalysis(index: DumpIndex, chosen: range) -> Iterator[Frame]:
+    from MDAnalysis.coordinates.LAMMPS import DumpReader
+
+    p = index.path
+    cols = index.columns
+    conv = _position_columns(cols)
+    if conv is None or conv[2] not in cols:
+        raise _problem(p, f"has no {conv[2] if conv else 'z'} column, which MDAnalysis's reader needs",
+                       "use the columnar engine (--engine columnar), or dump x y z")
+    if len({f.n_atoms for f in index.frames}) > 1:
+        raise _problem(p, "changes its number of atoms between frames, which MDAnalysis cannot read",
+                       "use the columnar engine (--engine columnar)")
+    full_v = all(c in cols for c in ("vx", "vy", "vz"))
+    extra = ["id"] + ([] if full_v else ["vx", "vy"]) + [c for c in ("radius", "mass") if c in cols]
+    scaled = conv[0].startswith("xs")
+    # dt is only used for ts.time, which we do not read; giving it silences MDAnalysis's warning
+    reader = DumpReader(str(p), additional_columns=extra, dt=1.0)
+    try:
+        if chosen.stop > reader.n_frames:
+            raise _problem(p, f"has {reader.n_frames} frame(s) for MDAnalysis but {len(index)} complete ones",
+                           "the file's frames differ in length; use the columnar engine")
+        for i in chosen:
+            ts = reader[i]
+            h = index.frames[i]
+            if int(ts.data["step"]) != h.step:
+                raise _problem(p, f"frame {i}: MDAnalysis reads step {ts.data['step']}, the scan {h.step}",
+                               "the file's frames differ in length; use the columnar engine")
+            pos = np.asarray(ts.positions[:, :2], dtype=np.float64)
+            if scaled:
+                # MDAnalysis subtracts (xlo, ylo) from scaled coordinates too, which are
+                # already measured from the lower corner once unscaled
+                (xlo, _), (ylo, _), _ = h.bounds
+                pos = pos + np.array([xlo, ylo])
+            if full_v:
+                vel = np.asarray(ts.velocities[:, :2], dtype=np.float64)
+            else:
+                vel = np.column_stack([ts.data["vx"], ts.data["vy"]]).astype(np.float64)
+            ids = np.asarray(ts.data["id"]).astype(np.int64)
+            radius = np.asarray(ts.data["radius"], dtype=np.float64) if "radius" in cols else None
+            mass = np.asarray(ts.data["mass"], dtype=np.float64) if "mass" in cols else None
+            yield _frame(h, ids, pos, vel, radius, mass)
+    finally:
+        reader.close()

@@ -1,0 +1,264 @@
+"""Figures of a run in the study's symbols (matplotlib, Agg backend, PNG and PDF).
+
+Each function draws one figure from arrays and writes ``STEM.png`` (300 dpi) and
+``STEM.pdf``; it returns the paths written. Sizes fit one journal column (3.4 in wide).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+# the figures are files: no display, and the same output on every machine
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.collections import EllipseCollection
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+from numpy.typing import ArrayLike
+
+from selfprop.analysis.observables import (
+    RadialProfile,
+    VelocityField,
+)
+from selfprop.analysis.stats import Estimate
+
+COLUMN = 3.4  # inches
+STYLE: dict[Any, Any] = {
+    "font.size": 8.5,
+    "axes.labelsize": 9,
+    "axes.titlesize": 8.5,
+    "legend.fontsize": 7.5,
+    "xtick.labelsize": 8,
+    "ytick.labelsize": 8,
+    "xtick.direction": "in",
+    "ytick.direction": "in",
+    "xtick.top": True,
+    "ytick.right": True,
+    "axes.linewidth": 0.7,
+    "lines.linewidth": 1.0,
+    "mathtext.fontset": "dejavuserif",
+    "font.family": "serif",
+    "font.serif": ["DejaVu Serif"],
+    "savefig.bbox": "tight",
+    "savefig.pad_inches": 0.03,
+    "pdf.fonttype": 42,
+}
+TRANSIENT_COLOR = "0.88"
+DATA_COLOR = "#1f4e9c"
+MODEL_COLOR = "#c0392b"
+#: arrows are drawn for at most this many disks, chosen at random, so big snapshots stay legible
+MAX_ARROWS = 2500
+
+
+def _save(fig: Figure, stem: str | Path) -> list[Path]:
+    s = Path(stem)
+    s.parent.mkdir(parents=True, exist_ok=True)
+    out = []
+    for ext in (".png", ".pdf"):
+        path = s.with_suffix(ext)
+        fig.savefig(path, dpi=300)
+        out.append(path)
+    plt.close(fig)
+    return out
+
+
+def _fmt(est: Estimate) -> str:
+    """mean +- err with the error to two significant digits."""
+    if not math.isfinite(est.err) or est.err <= 0:
+        return f"{est.mean:.4g}"
+    digits = max(0, 1 - math.floor(math.log10(est.err)))
+    return f"{est.mean:.{digits}f} \\pm {est.err:.{digits}f}"
+
+
+def snapshot(
+    positions: ArrayLike, velocities: ArrayLike, box: tuple[float, float], stem: str | Path, *,
+    radius: float | ArrayLike = 0.5, walls: tuple[bool, bool] = (True, True), title: str | None = None,
+    seed: int = 0,
+) -> list[Path]:
+    """Disks to scale with their velocity vectors, the box walls drawn (the study's Figs. 4, 5)."""
+    x = np.asarray(positions, dtype=float)
+    v = np.asarray(velocities, dtype=float)
+    n = len(x)
+    r = np.broadcast_to(np.asarray(radius, dtype=float), (n,))
+    lx, ly = float(box[0]), float(box[1])
+    with plt.rc_context(STYLE):
+        w = COLUMN
+        fig, ax = plt.subplots(figsize=(w, w * ly / lx + 0.35))
+        disks = EllipseCollection(
+            2 * r, 2 * r, np.zeros(n), units="xy", offsets=x, offset_transform=ax.transData,
+            facecolors="#dfe6ee", edgecolors="#45525e", linewidths=min(0.5, 40.0 / max(lx, ly) * 0.3),
+        )
+        ax.add_collection(disks)
+        speed = np.hypot(v[:, 0], v[:, 1])
+        vref = float(np.sqrt(np.mean(speed**2))) if n else 0.0
+        if vref > 0:
+            show = np.arange(n)
+            if n > MAX_ARROWS:
+                show = np.sort(np.random.default_rng(seed).choice(n, MAX_ARROWS, replace=False))
+            # an rms-speed arrow is one disk diameter long: long enough to read, short enough not to tangle
+            scale = vref / (2 * float(np.mean(r)))
+            q = ax.quiver(
+                x[show, 0], x[show, 1], v[show, 0], v[show, 1], angles="xy", scale_units="xy", scale=scale,
+                color="#b03a2e", width=0.0035, headwidth=3.5, headlength=4.0, headaxislength=3.5, zorder=3,
+            )
+            key = float(f"{vref:.1g}")
+            # below the axes, right, level with the x label: clear of the disks and the title
+            ax.quiverkey(q, 0.90, -0.085, key, rf"$|\mathbf{{v}}| = {key:g}$", labelpos="W",
+                         coordinates="axes", fontproperties={"size": 7.5})
+        for d, closed in enumerate(walls):
+            style: dict[str, Any] = {"color": "black", "lw": 1.6} if closed else {"color": "0.5", "lw": 0.8, "ls": "--"}
+            if d == 0:
+                ax.plot([0, 0], [0, ly], **style, solid_capstyle="butt")
+                ax.plot([lx, lx], [0, ly], **style, solid_capstyle="butt")
+            else:
+                ax.plot([0, lx], [0, 0], **style, solid_capstyle="butt")
+                ax.plot([0, lx], [ly, ly], **style, solid_capstyle="butt")
+        pad = 0.02 * max(lx, ly)
+        ax.set_xlim(-pad, lx + pad)
+        ax.set_ylim(-pad, ly + pad)
+        ax.set_aspect("equal")
+        ax.set_xlabel("$x$")
+        ax.set_ylabel("$y$")
+        if title:
+            ax.set_title(title, loc="left", pad=4)
+        return _save(fig, stem)
+
+
+def time_series(
+    t: ArrayLike, y: ArrayLike, stem: str | Path, *, symbol: str, start: int = 0, estimate: Estimate | None = None,
+    xlabel: str = "$t$", zero_line: bool = False, title: str | None = None,
+) -> list[Path]:
+    """y(t) with the transient shaded and the steady-state mean +- error drawn (M(t), E(t))."""
+    tt = np.asarray(t, dtype=float)
+    yy = np.asarray(y, dtype=float)
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(COLUMN, 2.3))
+        if 0 < start < len(tt):
+            ax.axvspan(tt[0], tt[start], color=TRANSIENT_COLOR, lw=0, label="transient")
+        ax.plot(tt, yy, color=DATA_COLOR, lw=0.7)
+        if zero_line:
+            ax.axhline(0.0, color="0.4", lw=0.5, ls=":")
+        if estimate is not None and len(tt) and start < len(tt):
+            t0, t1 = tt[min(start, len(tt) - 1)], tt[-1]
+            ax.hlines(estimate.mean, t0, t1, color=MODEL_COLOR, lw=1.0,
+                      label=rf"$\langle {symbol} \rangle = {_fmt(estimate)}$")
+            if math.isfinite(estimate.err):
+                ax.fill_between([t0, t1], estimate.mean - estimate.err, estimate.mean + estimate.err,
+                                color=MODEL_COLOR, alpha=0.25, lw=0)
+        ax.set_xlim(tt[0] if len(tt) else 0, tt[-1] if len(tt) else 1)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(f"${symbol}$")
+        if ax.get_legend_handles_labels()[1]:
+            ax.legend(loc="best", frameon=True, framealpha=0.85, edgecolor="none")
+        if title:
+            ax.set_title(title, loc="left", pad=4)
+        return _save(fig, stem)
+
+
+def speed_histogram(
+    counts: ArrayLike, edges: ArrayLike, stem: str | Path, *, ks_D: float | None = None,
+    kurtosis: float | None = None, title: str | None = None,
+) -> list[Path]:
+    """Histogram of u = |v| / <|v|^2>^(1/2) (counts on ``edges``) against the 2D Maxwell law 2u exp(-u^2).
+
+    Speeds in units of the rms speed of their own frame pool frames of a run whose energy
+    drifts, and make runs of any a and gamma comparable; the Maxwell law has no free parameter.
+    """
+    h = np.asarray(counts, dtype=float)
+    e = np.asarray(edges, dtype=float)
+    total = float(h.sum())
+    # merge bins so that the bars over 0 <= u <= 3 number about sqrt(n)/2 (15 to 60)
+    target = 3.0 / float(np.clip(math.sqrt(max(total, 1.0)) / 2.0, 15, 60))
+    k = max(1, round(target / float(np.mean(np.diff(e)))))
+    m = (len(h) // k) * k
+    h, e = h[:m].reshape(-1, k).sum(axis=1), e[: m + 1 : k]
+    dens = h / (total * np.diff(e)) if total else h
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(COLUMN, 2.5))
+        last = min(len(h), int(np.nonzero(h)[0].max()) + 2) if total else len(h)
+        last = max(last, int(np.searchsorted(e, 3.0)))
+        ee = e[: last + 1]
+        ax.stairs(dens[:last], ee, fill=True, color="#c9d6ea", label=f"simulation ({int(total)} speeds)")
+        ax.stairs(dens[:last], ee, color=DATA_COLOR, lw=0.8)
+        u = np.linspace(0, ee[-1], 400)
+        ax.plot(u, 2 * u * np.exp(-u * u), color=MODEL_COLOR, lw=1.2, label=r"2D Maxwell, $2u\,e^{-u^2}$")
+        # the statistics join the legend as text-only entries, so nothing overlaps the curves
+        if ks_D is not None and math.isfinite(ks_D):
+            ax.plot([], [], ls="none", label=rf"KS distance $D = {ks_D:.3f}$")
+        if kurtosis is not None and math.isfinite(kurtosis):
+            ax.plot([], [], ls="none",
+                    label=rf"$\langle v_x^4\rangle / \langle v_x^2\rangle^2 = {kurtosis:.2f}$ (Maxwell: 3)")
+        ax.set_xlim(0, ee[-1])
+        ax.set_ylim(0, float(max(np.max(dens[:last]) if last else 0.0, 2 / math.sqrt(2 * math.e))) * 1.45)
+        ax.set_xlabel(r"$u = |\mathbf{v}| \,/\, \langle |\mathbf{v}|^2 \rangle^{1/2}$")
+        ax.set_ylabel(r"$P(u)$")
+        ax.legend(loc="upper right", frameon=False, handlelength=1.6)
+        if title:
+            ax.set_title(title, loc="left", pad=4)
+        return _save(fig, stem)
+
+
+def density_profile(
+    profile: RadialProfile, stem: str | Path, *, box: tuple[float, float], area_per_disk: float,
+    mean_C: float | None = None, title: str | None = None,
+) -> list[Path]:
+    """Local packing fraction C(r) = n(r) pi R^2 of disk centres versus distance r from the box centre."""
+    r = profile.r
+    c = profile.density * area_per_disk
+    e = profile.err * area_per_disk
+    lx, ly = box
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(COLUMN, 2.4))
+        ok = np.isfinite(c)
+        ax.errorbar(r[ok], c[ok], yerr=e[ok], fmt="o", ms=2.8, color=DATA_COLOR, ecolor=DATA_COLOR,
+                    elinewidth=0.7, capsize=1.5, label="simulation")
+        if mean_C is not None:
+            ax.axhline(mean_C, color=MODEL_COLOR, lw=0.9, ls="--", label=f"mean $C = {mean_C:.3f}$")
+        ymax = float(np.nanmax(c + e)) if ok.any() else 1.0
+        for x, lab in ((0.5 * min(lx, ly), "wall"), (0.5 * math.hypot(lx, ly), "corner")):
+            ax.axvline(x, color="0.55", lw=0.6, ls=":")
+            ax.text(x - 0.01 * profile.edges[-1], ymax * 1.2, lab, ha="right", va="top", fontsize=7, color="0.35")
+        ax.set_ylim(0, ymax * 1.25)
+        ax.set_xlim(0, profile.edges[-1] * 1.02)
+        ax.set_xlabel(r"$r$ (distance from the box centre)")
+        ax.set_ylabel(r"$C(r) = n(r)\,\pi R^2$")
+        ax.legend(loc="lower left", frameon=False)
+        if title:
+            ax.set_title(title, loc="left", pad=4)
+        return _save(fig, stem)
+
+
+def velocity_field_plot(
+    field: VelocityField, box: tuple[float, float], stem: str | Path, *, walls: tuple[bool, bool] = (True, True),
+    title: str | None = None,
+) -> list[Path]:
+    """Coarse-grained velocity field: mean velocity per cell, coloured by its modulus."""
+    lx, ly = float(box[0]), float(box[1])
+    X, Yg = np.meshgrid(field.x, field.y)
+    speed = np.hypot(field.u, field.v)
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(COLUMN + 0.5, COLUMN * ly / lx + 0.35))
+        ok = np.isfinite(speed)
+        vmax = float(np.nanmax(speed)) if ok.any() else 1.0
+        cell = min(lx / len(field.x), ly / len(field.y))
+        q = ax.quiver(X[ok], Yg[ok], field.u[ok], field.v[ok], speed[ok], angles="xy", scale_units="xy",
+                      scale=vmax / (0.9 * cell) if vmax > 0 else 1.0, cmap="viridis", width=0.006)
+        cb = fig.colorbar(q, ax=ax, fraction=0.046, pad=0.03)
+        cb.set_label(r"$|\langle \mathbf{v} \rangle_\mathrm{cell}|$")
+        ax.add_patch(Rectangle((0, 0), lx, ly, fill=False, lw=1.6 if all(walls) else 0.8,
+                               ls="-" if all(walls) else "--", ec="black" if all(walls) else "0.5"))
+        pad = 0.02 * max(lx, ly)
+        ax.set_xlim(-pad, lx + pad)
+        ax.set_ylim(-pad, ly + pad)
+        ax.set_aspect("equal")
+        ax.set_xlabel("$x$")
+        ax.set_ylabel("$y$")
+        if title:
+            ax.set_title(title, loc="left", pad=4)
+        return _save(fig, stem)
