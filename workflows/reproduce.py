@@ -253,50 +253,16 @@ def _step_dir(root: Path, row: Any) -> Path | None:
     return matches[0] if matches else None
 
 
-def read_last_frame(dump: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Positions, velocities, radii and box (xlo, xhi, ylo, yhi) of a dump's last frame,
-    through MDAnalysis's LAMMPSDUMP reader."""
-    import warnings
-
-    import MDAnalysis as mda
-
-    with warnings.catch_warnings():
-        # a dump has no masses, types or time step; MDAnalysis says so and guesses
-        warnings.filterwarnings("ignore", message="Guessed all Masses", category=UserWarning)
-        warnings.filterwarnings("ignore", message="Set all atom types", category=UserWarning)
-        warnings.filterwarnings("ignore", message="Reader has no dt", category=UserWarning)
-        u = mda.Universe(str(dump), format="LAMMPSDUMP", additional_columns=["radius"])
-        ts = u.trajectory[-1]
-    # MDAnalysis shifts the box to start at 0; our walls are at 0 already
-    pos = np.asarray(ts.positions[:, :2], dtype=float)
-    vel = np.asarray(ts.velocities[:, :2], dtype=float)
-    rad = np.asarray(ts.data.get("radius", np.full(len(pos), 0.5)), dtype=float)
-    box = np.array([0.0, ts.dimensions[0], 0.0, ts.dimensions[1]])
-    return pos, vel, rad, box
-
-
 def fig_snapshot(dump: Path, out: Path, name: str, title: str) -> list[str]:
-    from matplotlib.collections import PatchCollection
-    from matplotlib.patches import Circle, Rectangle
+    """The dump's last frame drawn by selfprop.analysis (disks to scale, velocities, walls)."""
+    from selfprop.analysis.dump import read_frame
+    from selfprop.analysis.figures import snapshot
 
-    plt = _style()
-    pos, vel, rad, box = read_last_frame(dump)
-    fig, ax = plt.subplots(figsize=(5.6, 5.6))
-    ax.grid(False)
-    ax.add_collection(PatchCollection([Circle(p, r) for p, r in zip(pos, rad, strict=True)],
-                                      facecolor="#dde6f0", edgecolor="#44546a", lw=0.6))
-    speed = np.linalg.norm(vel, axis=1)
-    scale = 0.9 / max(float(np.percentile(speed, 90)), 1e-12)
-    ax.quiver(pos[:, 0], pos[:, 1], vel[:, 0] * scale, vel[:, 1] * scale, angles="xy", scale_units="xy",
-              scale=1.0, width=0.0035, color="#b2182b")
-    ax.add_patch(Rectangle((box[0], box[2]), box[1] - box[0], box[3] - box[2], fill=False, lw=2.0, color="k"))
-    ax.set_xlim(box[0] - 0.5, box[1] + 0.5)
-    ax.set_ylim(box[2] - 0.5, box[3] + 0.5)
-    ax.set_aspect("equal")
-    ax.set_xlabel("$x$")
-    ax.set_ylabel("$y$")
-    ax.set_title(title, fontsize=10)
-    return _save(fig, out, name)
+    f = read_frame(dump, -1)
+    radius = f.radius if f.radius is not None else 0.5
+    paths = snapshot(f.positions, f.velocities, (f.lx, f.ly), out / name, radius=radius, walls=f.walls,
+                     title=title)
+    return [Path(p).name for p in paths]
 
 
 def fig6_phase(trans: list[dict[str, Any]], out: Path) -> list[str]:
@@ -406,7 +372,7 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path) 
                 r = row.iloc[0]
                 report["figures"][fig] = fig_snapshot(
                     d / "dump.lammpstrj", out, fig,
-                    rf"N = 400, L = 25, a = 1, $\gamma$ = {gamma:g}: {label} "
+                    rf"N = 400, L = 25, a = 1, $\gamma$ = {gamma:g}: {label}, "
                     rf"($|\langle\Phi\rangle|$ = {abs(r['order']):.2f})")
         report["snapshots"] = snaps[["gamma", "order", "order_err", "E", "E_err", "phase"]].to_dict("records")
 
