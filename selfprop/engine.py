@@ -37,6 +37,10 @@ THERMO_COLUMNS = {
 }
 
 
+#: the log of a run directory (the same name as selfprop.deck.LOG_NAME)
+LOG_NAME = "log.lammps"
+
+
 def _venv_bin(name: str) -> str:
     """A console script of the environment selfprop runs in (lmp, mpirun)."""
     cand = Path(sys.executable).parent / name
@@ -61,24 +65,42 @@ def run_env() -> dict[str, str]:
     return env
 
 
-def run_lmp(directory: Path, deck: str = "in.lmp", *, np_ranks: int = 1, log: str = "log.lammps",
-            timeout: float | None = None) -> None:
-    """Run ``lmp -in deck`` in directory; a failure raises RunError with LAMMPS's message."""
-    cmd = [*lmp_command(np_ranks), "-in", deck, "-log", log, "-screen", "none"]
-    proc = subprocess.run(cmd, cwd=directory, env=run_env(), capture_output=True, text=True, timeout=timeout)
+def run_lmp(directory: Path, deck: str = "in.lmp", *, np_ranks: int = 1, log: str | None = "log.lammps",
+            timeout: float | None = None, pass_fds: tuple[int, ...] = ()) -> None:
+    """Run ``lmp -in deck`` in directory; a failure raises RunError with LAMMPS's message.
+
+    ``log=None`` starts LAMMPS with ``-log none``, for decks that open their own log
+    (a resumed run appends to the original one). ``pass_fds`` are inherited by LAMMPS:
+    a lock held on one of them stays held as long as LAMMPS lives, even if this
+    process is killed first.
+    """
+    log_file = directory / (log or LOG_NAME)
+    cmd = [*lmp_command(np_ranks), "-in", deck, "-log", log or "none", "-screen", "none"]
+    try:
+        proc = subprocess.run(cmd, cwd=directory, env=run_env(), capture_output=True, text=True,
+                              timeout=timeout, pass_fds=pass_fds)
+    except subprocess.TimeoutExpired:
+        raise RunError(f"LAMMPS did not finish within {timeout:g} s and was stopped", directory) from None
     if proc.returncode != 0:
-        raise RunError(f"LAMMPS failed: {lammps_error(directory / log, proc.stdout + proc.stderr)}", directory)
+        output = proc.stdout + proc.stderr
+        if proc.returncode < 0:
+            # killed by a signal: LAMMPS wrote no ERROR line of its own
+            output += f"\nLAMMPS was killed by signal {-proc.returncode}"
+        raise RunError(f"LAMMPS failed: {lammps_error(log_file, output)}", directory)
 
 
 def lammps_error(log: Path, fallback: str = "") -> str:
-    """The ERROR line LAMMPS wrote (and the input line that caused it)."""
+    """The last ERROR line LAMMPS wrote (and the input line that caused it).
+
+    The last, not the first: a resumed run appends to the log of the run it continues,
+    which may already hold the error that stopped an earlier attempt."""
     text = log.read_text(errors="replace") if log.exists() else ""
     for source in (text, fallback):
         lines = source.splitlines()
-        for i, line in enumerate(lines):
-            if "ERROR" in line:
+        for i in range(len(lines) - 1, -1, -1):
+            if "ERROR" in lines[i]:
                 extra = [ln.strip() for ln in lines[i + 1 : i + 2] if ln.startswith("Last input line")]
-                return " ".join([line.strip(), *extra])
+                return " ".join([lines[i].strip(), *extra])
     tail = (fallback or text).strip().splitlines()[-3:]
     return " | ".join(tail) or "no error message (crashed?)"
 
@@ -92,9 +114,15 @@ def parse_log(path: str | Path) -> pd.DataFrame:
     """
     p = Path(path)
     try:
-        lines = p.read_text(errors="replace").splitlines()
+        text = p.read_text(errors="replace")
     except OSError as exc:
         raise RunError(f"cannot read log {p}: {exc.strerror}") from None
+    return parse_log_text(text, str(p))
+
+
+def parse_log_text(text: str, source: str = "log") -> pd.DataFrame:
+    """:func:`parse_log` on the text of a log (or of one part of it)."""
+    lines = text.splitlines()
     blocks: list[pd.DataFrame] = []
     header: list[str] | None = None
     rows: list[list[float]] = []
@@ -123,7 +151,7 @@ def parse_log(path: str | Path) -> pd.DataFrame:
             continue
     flush()
     if not blocks:
-        raise RunError(f"no thermo output in {p}")
+        raise RunError(f"no thermo output in {source}")
     df = pd.concat(blocks, ignore_index=True)
     df = df.rename(columns=THERMO_COLUMNS)
     if "step" in df:
@@ -160,10 +188,10 @@ def open_lammps(log: str | Path | None = None, screen: bool = False) -> Any:
     return lammps.lammps(cmdargs=args)
 
 
-def run_inprocess(directory: Path, deck: str = "in.lmp", *, log: str = "log.lammps",
+def run_inprocess(directory: Path, deck: str = "in.lmp", *, log: str | None = "log.lammps",
                   callback: Any = None) -> None:
     """Run a deck through the Python module; ``callback(lmp)`` is called before the run
-    commands, e.g. to attach a fix external callback."""
+    commands, e.g. to attach a fix external callback. ``log=None``: the deck opens its log."""
     text = (directory / deck).read_text()
     cwd = os.getcwd()
     os.chdir(directory)
@@ -176,7 +204,8 @@ def run_inprocess(directory: Path, deck: str = "in.lmp", *, log: str = "log.lamm
             callback(lmp)
         lmp.commands_string(run_lines)
     except Exception as exc:
-        raise RunError(f"LAMMPS failed: {lammps_error(directory / log, str(exc))}", directory) from exc
+        msg = lammps_error(directory / (log or LOG_NAME), str(exc))
+        raise RunError(f"LAMMPS failed: {msg}", directory) from exc
     finally:
         if lmp is not None:
             lmp.close()
@@ -187,3 +216,16 @@ def _split_run(text: str) -> tuple[str, str]:
     lines = text.splitlines()
     first = next((i for i, ln in enumerate(lines) if ln.split()[:1] in (["timestep"], ["run"])), len(lines))
     return "\n".join(lines[:first]), "\n".join(lines[first:])
+
+
+def restart_step(path: Path) -> int | None:
+    """The time step a LAMMPS restart file holds, or None if LAMMPS cannot read all of it
+    (a file cut short when its writer was killed is reported as corrupted by read_restart)."""
+    lmp = open_lammps()
+    try:
+        lmp.command(f'read_restart "{path}"')
+        return int(lmp.extract_global("ntimestep"))
+    except Exception:  # LAMMPS raises a bare Exception carrying its ERROR line
+        return None
+    finally:
+        lmp.close()

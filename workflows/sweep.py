@@ -17,11 +17,15 @@ from the previous step's restart file.
 
 from __future__ import annotations
 
+import ctypes
+import fcntl
 import hashlib
 import itertools
 import json
 import math
+import os
 import shutil
+import signal
 import sys
 import time
 import tomllib
@@ -39,10 +43,10 @@ import pandas as pd
 from selfprop import __version__
 from selfprop.deck import DATA_NAME, DECK_NAME, LOG_NAME, SCENE_JSON, provenance, render_deck
 from selfprop.engine import parse_log, run_inprocess, run_lmp
-from selfprop.errors import RunError, SceneError
+from selfprop.errors import RunError, SceneError, read_input
 from selfprop.initial import make_state, write_data_file
 from selfprop.mapping import to_lammps
-from selfprop.run import FAILED, SUMMARY, summarize, write_json, write_tables
+from selfprop.run import FAILED, SUMMARY, summarize, write_json, write_tables, write_text
 from selfprop.scene import Scene, load_scene, scene_from_dict, set_dotted
 
 RESTART_NAME = "restart.end"
@@ -120,6 +124,7 @@ def sweep_from_dict(data: dict[str, Any], base_dir: Path | None = None) -> Sweep
     base = data.get("base")
     if isinstance(base, str):
         path = (base_dir or Path.cwd()) / base
+        read_input(path)  # a FIFO would block load_scene, bad UTF-8 would escape it
         base_scene = load_scene(path)
         base_dict = base_scene.to_dict()
     elif isinstance(base, dict):
@@ -164,9 +169,7 @@ def _get(d: dict[str, Any], key: str) -> Any:
 def load_sweep(path: str | Path) -> SweepSpec:
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise SceneError("sweep file", str(p), "does not exist", "give the path of a sweep TOML file") from None
+        data = tomllib.loads(read_input(p, "sweep file", "sweep"))
     except tomllib.TOMLDecodeError as exc:
         raise SceneError("sweep file", str(p), f"is not valid TOML ({exc})", "fix the syntax at that line") from None
     data.setdefault("name", p.stem)
@@ -232,6 +235,7 @@ def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: 
     d = directory
     d.mkdir(parents=True, exist_ok=True)
     (d / SUMMARY).unlink(missing_ok=True)
+    (d / FAILED).unlink(missing_ok=True)
     params = to_lammps(scene)
     if restart_in is None:
         write_data_file(d / DATA_NAME, make_state(scene), params, f"sweep step {step.identity}")
@@ -245,7 +249,7 @@ def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: 
     write_json(d / SCENE_JSON, {
         "scene": scene.to_dict(), "identity": step.identity, "derived": params.to_dict(),
         "continues_from": rel, "versions": provenance(), "physics_version": physics_version(),
-        "reproduce": f"cd {d} && lmp -in {DECK_NAME}",
+        "reproduce": f"cd {d.resolve()} && lmp -in {DECK_NAME}",
     })
     t0 = time.perf_counter()
     try:
@@ -255,7 +259,11 @@ def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: 
             run_inprocess(d)
         df = parse_log(d / LOG_NAME)
     except RunError as exc:
-        (d / FAILED).write_text(str(exc) + "\n")
+        write_text(d / FAILED, str(exc) + "\n")
+        try:  # the rows LAMMPS logged before it stopped
+            write_tables(parse_log(d / LOG_NAME), d)
+        except RunError:
+            pass
         raise
     wall = time.perf_counter() - t0
     write_tables(df, d)
@@ -292,19 +300,41 @@ class ChainResult:
 def run_chain(chain: Chain, force: bool = False) -> ChainResult:
     """Run (or resume) one chain; a failing step ends the chain and is reported."""
     t0 = time.perf_counter()
-    if force and chain.directory.exists():
-        shutil.rmtree(chain.directory)
     chain.directory.mkdir(parents=True, exist_ok=True)
+    # two processes on one chain (a new sweep and a worker of a killed one) would write
+    # the same step directories; flock (here on the directory itself) is released when
+    # its holder dies
+    lock = os.open(chain.directory, os.O_RDONLY)
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(lock)
+        return ChainResult(chain.identity, chain.point, [], 0, "the chain is being run by another process",
+                           str(chain.directory), time.perf_counter() - t0)
+    try:
+        return _run_chain_locked(chain, force, t0)
+    finally:
+        os.close(lock)
+
+
+def _run_chain_locked(chain: Chain, force: bool, t0: float) -> ChainResult:
+    if force:
+        for d in chain.directory.iterdir():
+            if d.is_dir():
+                shutil.rmtree(d)
     prev: Path | None = None
     out: list[dict[str, Any]] = []
     reused = 0
+    rerun = False
     for step in chain.steps:
         d = chain.directory / step.dirname
-        done = _step_done(d, step.identity)
+        # once a step is run again, the later ones continue from a new restart file
+        done = None if rerun else _step_done(d, step.identity)
         if done is not None:
             out.append(done)
             reused += 1
         else:
+            rerun = True
             try:
                 out.append(run_step(step, d, prev, np_ranks=chain.np_ranks))
             except (RunError, OSError) as exc:
@@ -347,6 +377,17 @@ class Progress:
         self.stream.flush()
 
 
+def _die_with_parent(parent: int) -> None:
+    """Pool workers end with the sweep: a worker outliving a killed sweep would go on
+    writing its chain and then wait forever for work (Linux; elsewhere the chain lock
+    still keeps a new sweep off its chain)."""
+    if sys.platform.startswith("linux"):
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+        if os.getppid() != parent:  # the parent was gone before the call
+            os._exit(1)
+
+
 def _iter_results(chains: list[Chain], force: bool, workers: int, scheduler: str | None) -> Iterator[ChainResult]:
     if scheduler:
         from dask.distributed import Client
@@ -361,7 +402,8 @@ def _iter_results(chains: list[Chain], force: bool, workers: int, scheduler: str
         for c in chains:
             yield _run_chain_safely(c, force)
         return
-    with ProcessPoolExecutor(max_workers=min(workers, len(chains)), mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=min(workers, len(chains)), mp_context=get_context("spawn"),
+                             initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
         futures: list[Future[ChainResult]] = [pool.submit(_run_chain_safely, c, force) for c in chains]
         for f in as_completed(futures):
             yield f.result()

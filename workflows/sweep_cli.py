@@ -7,10 +7,9 @@ from typing import Any
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from selfprop.workflows.sweep import build_chains, load_sweep, run_sweep
-
     from selfprop.cli import _writable_dir
     from selfprop.errors import SceneError
+    from selfprop.workflows.sweep import build_chains, load_sweep, run_sweep
 
     if args.np < 1:
         raise SceneError("--np", args.np, "must be >= 1", "give the number of MPI ranks per run")
@@ -29,9 +28,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from selfprop.workflows.reproduce import reproduce
-
     from selfprop.cli import _writable_dir
+    from selfprop.workflows.reproduce import reproduce
 
     out = _writable_dir(args.output)
     report = reproduce("full" if args.full else "quick", out, force=args.force, workers=args.workers,
