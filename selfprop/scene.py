@@ -213,13 +213,10 @@ def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
 # --------------------------------------------------------------------- loading
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene TOML file."""
+    from selfprop.errors import read_input
+
     p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise SceneError("scene file", str(p), "does not exist", "give the path of a scene TOML file") from None
-    except OSError as exc:
-        raise SceneError("scene file", str(p), f"cannot be read ({exc.strerror})", "check its permissions") from None
+    text = read_input(p, "scene file", "scene")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -500,6 +497,11 @@ def validate(scene: Scene) -> None:
     # output
     _integer("output.dump_every", o.dump_every, minimum=0)
     _integer("output.restart_every", o.restart_every, minimum=0)
+    if o.restart_every and o.restart_every % r.thermo_every:
+        # a run resumed from a restart file starts a new power average there
+        near = r.thermo_every * max(1, round(o.restart_every / r.thermo_every))
+        raise SceneError("output.restart_every", o.restart_every,
+                         f"is not a multiple of run.thermo_every = {r.thermo_every}", f"use a multiple such as {near}")
     if not isinstance(o.dump_fields, list) or not o.dump_fields:
         raise SceneError("output.dump_fields", o.dump_fields, "must be a non-empty list",
                          'write dump_fields = ["id", "x", "y", "z", "vx", "vy", "vz"]')
