@@ -2,10 +2,9 @@
 killed half-way and started again. Real processes, real kills.
 
 LAMMPS restarts are exact continuations only where the original run also started a
-new ``run`` (a full setup) at the restart step; the user template CHUNKED does that,
-and with it a resumed run is bit-identical to an uninterrupted one. The packaged deck
-runs in one piece: its continuation starts from the same state and drifts apart at
-round-off level, then chaotically (see selfprop/run.py)."""
+new ``run`` (a full setup) at the restart step; the packaged deck does that whenever
+restart files are written (as does the user template CHUNKED), and with it a resumed
+run is bit-identical to an uninterrupted one."""
 
 from __future__ import annotations
 
@@ -160,27 +159,19 @@ def test_resume_takes_the_newest_complete_restart(scenes: Path, capsys: pytest.C
     assert (out / SUMMARY).read_bytes() == before
 
 
-def test_packaged_deck_resumes_from_the_same_state(scenes: Path) -> None:
-    """One ``run`` in the deck: the continuation recomputes the forces at the restart
-    with full-step velocities, so it starts ~1e-6 away (relative), ~1e-3 after 1000
-    steps, and then goes its own (chaotic) way; the rows before the restart are the
-    original ones, the statistics agree."""
+def test_packaged_deck_resumes_bit_identically(scenes: Path) -> None:
+    """The packaged deck starts a new ``run`` at every restart step (templates/deck.lmp.j2),
+    so the continuation repeats the uninterrupted run exactly, rows and statistics."""
     out = scenes / "killed-plain"
     kill_run(scenes, out)
     assert cli.main(["run", "--resume", str(out)]) == 0
     full = scenes / "full-plain"
     a, b = pd.read_csv(full / "thermo.csv"), pd.read_csv(out / "thermo.csv")
     assert list(a["step"]) == list(b["step"]) == [*range(0, N_STEPS, 1000), N_STEPS]
-    step = json.loads((out / SUMMARY).read_text())["resumed"][0]["step"]
-    before = a["step"] <= step
-    pd.testing.assert_frame_equal(a[before], b[before])
-    after = a.index[~before][0]
-    for col in ("KE", "E", "P_in"):
-        assert a.loc[after, col] != b.loc[after, col]
-        assert abs(a.loc[after, col] - b.loc[after, col]) < 1e-2 * abs(a.loc[after, col])
+    pd.testing.assert_frame_equal(a, b)
     sa, sb = (json.loads((p / SUMMARY).read_text()) for p in (full, out))
-    assert abs(sa["E"] - sb["E"]) < 0.1 * sa["E"]
-    assert abs(sa["P_in"] - sb["P_in"]) < 0.1 * sa["P_in"]
+    for key in ("E", "E_err", "P_in", "order"):
+        assert sa[key] == sb[key]
 
 
 def test_resume_is_refused_while_the_run_is_alive(scenes: Path, capsys: pytest.CaptureFixture[str]) -> None:
