@@ -8,6 +8,8 @@ blocks (the packaged templates are also reachable under the ``selfprop/`` prefix
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import os
 import platform
@@ -119,6 +121,29 @@ class Deck:
         return self.directory / LOG_NAME
 
 
+@functools.cache
+def _plugin_identity() -> str:
+    """Path and sha256 of the plugin LAMMPS loads: two builds of one selfprop version
+    (another compiler, another lammps wheel) are told apart."""
+    from selfprop.fix_selfprop import plugin_path
+
+    try:
+        path = plugin_path()
+    except FileNotFoundError as exc:
+        return f"missing ({exc})"
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    return f"{path} sha256:{digest} (built against lammps {_lammps_version()})"
+
+
+def _lammps_version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("lammps")
+    except metadata.PackageNotFoundError:
+        return "not installed"
+
+
 def provenance() -> dict[str, str]:
     from importlib import metadata
 
@@ -131,7 +156,7 @@ def provenance() -> dict[str, str]:
     return {
         "selfprop": __version__,
         "lammps": version("lammps"),
-        "plugin": f"selfpropplugin.so from selfprop {__version__}",
+        "plugin": _plugin_identity(),
         "python": sys.version.split()[0],
         "platform": platform.platform(),
     }

@@ -472,7 +472,8 @@ def validate(scene: Scene) -> None:
             f'use a smaller dt such as "tc/{DEFAULT_DT_FRACTION:g}" (or a smaller Y: softer disks, longer contacts)',
         )
     # both dashpots relax a pair's relative velocity at the rate 2*gamma
-    g_max, g_name = max((c.gn, "gamma_n"), (c.gs, "gamma_s"))
+    g_max = max(c.gn, c.gs)
+    g_name = "gamma" if c.gamma_n is None and c.gamma_s is None else ("gamma_n" if c.gn >= c.gs else "gamma_s")
     if 2.0 * g_max * dt > MAX_DAMPING_STEP and not r.allow_large_dt:
         raise SceneError(
             "run.dt", r.dt, f"is {dt:.4g}, so 2*{g_name}*dt = {2 * g_max * dt:.3g} exceeds {MAX_DAMPING_STEP} "
