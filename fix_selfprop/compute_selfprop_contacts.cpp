@@ -86,7 +86,6 @@ ComputeSelfPropContacts::ComputeSelfPropContacts(LAMMPS *lmp, int narg, char **a
   extlist = new int[NVALUES]{1, 1, 1, 1, 1, 1, 0};
   vector = new double[NVALUES];
   // ghost velocities are refreshed before each tally (see tally())
-  comm_forward = 3;
 }
 
 ComputeSelfPropContacts::~ComputeSelfPropContacts()
@@ -115,10 +114,11 @@ void ComputeSelfPropContacts::tally()
   if (computed_step == update->ntimestep) return;
   invoked_vector = update->ntimestep;
 
-  // Verlet communicates ghost velocities before the force call, i.e. the half-step
-  // v(t - dt/2), while owned atoms hold v(t) after final_integrate: a pair with a
-  // ghost partner (across a rank or a periodic boundary) would mix the two.
-  comm->forward_comm(this);
+  // Ghosts were last refreshed before the force call: Verlet's ghosts hold the half-step
+  // v(t - dt/2) and gear3's the predicted x and v, while owned atoms hold the final
+  // values. A pair with a ghost partner (across a rank or a periodic boundary) would mix
+  // the two, so refresh ghost positions (with periodic shifts) and velocities first.
+  comm->forward_comm();
 
   double **x = atom->x;
   double **v = atom->v;
@@ -194,32 +194,6 @@ void ComputeSelfPropContacts::tally()
   MPI_Allreduce(local, vector, NVALUES - 1, MPI_DOUBLE, MPI_SUM, world);
   MPI_Allreduce(&local[6], &vector[6], 1, MPI_DOUBLE, MPI_MAX, world);
   computed_step = update->ntimestep;
-}
-
-int ComputeSelfPropContacts::pack_forward_comm(int n, int *list, double *buf, int /*pbc_flag*/,
-                                                int * /*pbc*/)
-{
-  // velocities need no periodic shift (no box deformation with remap v in these runs)
-  double **v = atom->v;
-  int m = 0;
-  for (int k = 0; k < n; k++) {
-    const int j = list[k];
-    buf[m++] = v[j][0];
-    buf[m++] = v[j][1];
-    buf[m++] = v[j][2];
-  }
-  return m;
-}
-
-void ComputeSelfPropContacts::unpack_forward_comm(int n, int first, double *buf)
-{
-  double **v = atom->v;
-  int m = 0;
-  for (int i = first; i < first + n; i++) {
-    v[i][0] = buf[m++];
-    v[i][1] = buf[m++];
-    v[i][2] = buf[m++];
-  }
 }
 
 double ComputeSelfPropContacts::compute_scalar()

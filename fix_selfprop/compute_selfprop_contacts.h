@@ -20,8 +20,6 @@ class ComputeSelfPropContacts : public Compute {
   void init_list(int, class NeighList *) override;
   double compute_scalar() override;
   void compute_vector() override;
-  int pack_forward_comm(int, int *, double *, int, int *) override;
-  void unpack_forward_comm(int, int, double *) override;
 
  private:
   // LAMMPS coefficients of the dashpot laws: F = kn*delta - meff*gamma*v

@@ -10,7 +10,15 @@
 
    The derivatives travel with atoms across ranks and are kept in restart
    files, so a continued run picks up where it stopped. They are initialised
-   (a = F/m, b = 0) the first time an atom is seen.
+   (a = F/m, b = 0) the first time an atom is integrated: at that point
+   atom->f holds the force of the setup pass after every fix has added its
+   share (fix setup() runs in definition order, so a drive or wall fix
+   defined after this one would be missing from f inside our own setup()).
+
+   Velocity-dependent forces (dashpots, drive) are evaluated with the
+   predicted velocity, which keeps the method third order for them, but these
+   coefficients make the corrector unstable on a drag v' = -lambda v beyond
+   lambda*dt ~ 0.54 (velocity-Verlet: 2); see workflows/guards.py.
 ------------------------------------------------------------------------- */
 
 #include "fix_gear3.h"
@@ -35,6 +43,8 @@ FixGear3::FixGear3(LAMMPS *lmp, int narg, char **arg) : Fix(lmp, narg, arg), dt(
   if (narg != 3) error->all(FLERR, "Fix gear3 takes no arguments (got {})", narg - 3);
   time_integrate = 1;
   restart_peratom = 1;
+  // atoms created after this fix (create_atoms, deposit) start without history
+  create_attribute = 1;
 
   FixGear3::grow_arrays(atom->nmax);
   atom->add_callback(Atom::GROW);
@@ -70,36 +80,28 @@ void FixGear3::reset_dt()
   dt = update->dt;
 }
 
-void FixGear3::setup(int /*vflag*/)
-{
-  // forces of the setup pass are those of the current state: use them to
-  // start atoms that have no history yet
-  double **f = atom->f;
-  const double *rmass = atom->rmass;
-  const double *mass = atom->mass;
-  const int *type = atom->type;
-  const int *mask = atom->mask;
-  for (int i = 0; i < atom->nlocal; i++) {
-    if (!(mask[i] & groupbit) || hist[i][6] != 0.0) continue;
-    const double minv = 1.0 / (rmass ? rmass[i] : mass[type[i]]);
-    for (int d = 0; d < 3; d++) {
-      hist[i][d] = f[i][d] * minv;
-      hist[i][3 + d] = 0.0;
-    }
-    hist[i][6] = 1.0;
-  }
-}
-
 void FixGear3::initial_integrate(int /*vflag*/)
 {
   double **x = atom->x;
   double **v = atom->v;
+  double **f = atom->f;
+  const double *rmass = atom->rmass;
+  const double *mass = atom->mass;
+  const int *type = atom->type;
   const int *mask = atom->mask;
   const double dt2 = 0.5 * dt * dt;
   const double dt3 = dt * dt * dt / 6.0;
   for (int i = 0; i < atom->nlocal; i++) {
     if (!(mask[i] & groupbit)) continue;
     double *h = hist[i];
+    if (h[6] == 0.0) {
+      const double minv = 1.0 / (rmass ? rmass[i] : mass[type[i]]);
+      for (int d = 0; d < 3; d++) {
+        h[d] = f[i][d] * minv;
+        h[3 + d] = 0.0;
+      }
+      h[6] = 1.0;
+    }
     for (int d = 0; d < 3; d++) {
       x[i][d] += dt * v[i][d] + dt2 * h[d] + dt3 * h[3 + d];
       v[i][d] += dt * h[d] + dt2 * h[3 + d];
@@ -142,6 +144,11 @@ double FixGear3::memory_usage()
 void FixGear3::grow_arrays(int nmax)
 {
   memory->grow(hist, nmax, NHIST, "gear3:hist");
+}
+
+void FixGear3::set_arrays(int i)
+{
+  for (int k = 0; k < NHIST; k++) hist[i][k] = 0.0;
 }
 
 void FixGear3::copy_arrays(int i, int j, int /*delflag*/)

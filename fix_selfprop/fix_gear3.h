@@ -19,7 +19,6 @@ class FixGear3 : public Fix {
 
   int setmask() override;
   void init() override;
-  void setup(int) override;
   void initial_integrate(int) override;
   void final_integrate() override;
   void reset_dt() override;
@@ -27,6 +26,7 @@ class FixGear3 : public Fix {
   double memory_usage() override;
   void grow_arrays(int) override;
   void copy_arrays(int, int, int) override;
+  void set_arrays(int) override;
   int pack_exchange(int, double *) override;
   int unpack_exchange(int, double *) override;
   int pack_restart(int, double *) override;

@@ -100,7 +100,8 @@ int FixSelfProp::setmask()
 
 void FixSelfProp::init()
 {
-  if (!atom->rmass_flag && !atom->mass_setflag)
+  // per-type masses are checked by LAMMPS itself ("Not all per-type masses are set")
+  if (!atom->rmass_flag && atom->mass == nullptr)
     error->all(FLERR, "Fix selfprop needs per-atom or per-type masses");
 }
 

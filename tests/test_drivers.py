@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import read_dump, run_scene_dict
+from simhelpers import read_dump, run_scene_dict
 
 from selfprop.deck import DUMP_NAME
 from selfprop.scene import DRIVERS, resolve_dt, scene_from_dict

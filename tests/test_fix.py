@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import read_dump, run_deck
 from lammps import LMP_STYLE_GLOBAL, LMP_TYPE_SCALAR, LMP_TYPE_VECTOR
+from simhelpers import read_dump, run_deck
 
 from selfprop.engine import parse_log
 

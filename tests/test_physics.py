@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import Trajectory, collide, run_scene_dict
+from simhelpers import Trajectory, collide, run_scene_dict
 
 from selfprop import mapping
 from selfprop.engine import lmp_command, parse_log, run_env
@@ -216,7 +216,7 @@ def test_trajectory_does_not_depend_on_mass(tmp_path: Path) -> None:
 
 
 def collide_every(data: dict[str, Any], directory: Path, every: int) -> tuple[np.ndarray, pd.DataFrame]:
-    from conftest import read_dump
+    from simhelpers import read_dump
 
     from selfprop.deck import DUMP_NAME, LOG_NAME, write_deck
     from selfprop.engine import run_lmp

@@ -164,15 +164,37 @@ def raise_if_tripped(error: BaseException, run_dir: str | Path | None = None) ->
         raise g from error
 
 
+#: largest 2*gamma*dt for fix gear3. Its corrector (coefficients for second-order
+#: equations) is stable on a pure drag v' = -lambda v only for lambda*dt < 0.53 (measured,
+#: tests/test_gear3.py), and in a dense triangular packing the fastest dashpot mode decays
+#: about 4.4 times faster than a lone pair's 2*gamma: with gamma = 0.95 sqrt(2Y), C = 0.85,
+#: 2*gamma*dt = 0.12 runs, 0.15 and above blow the energy balance up. Verlet's bound, the
+#: scene's MAX_DAMPING_STEP = 0.5, is 4 times looser (explicit drag is stable to lambda*dt < 2).
+GEAR3_MAX_DAMPING_STEP = 0.12
+
+
 def preflight(scene: Scene) -> None:
-    """Checks that need the initial state, beyond scene.validate.
+    """Checks beyond scene.validate: the gear3 damping bound, and the overlap a head-on
+    collision at the initial speed would reach.
 
     A head-on collision at relative speed w reaches the overlap w/sqrt(2Y) (pairs) or
     w/sqrt(Y) (walls) when undamped; with the fastest initial disk at speed v0 the worst
     case is the larger of 2 v0/sqrt(2Y) and v0/sqrt(Y), i.e. v0/sqrt(Y)*sqrt(2).
     """
     from selfprop.initial import make_state
+    from selfprop.scene import resolve_dt
 
+    if scene.run.integrator == "gear3" and not scene.run.allow_large_dt:
+        dt = resolve_dt(scene)
+        g = max(scene.contact.gn, scene.contact.gs)
+        if 2.0 * g * dt > GEAR3_MAX_DAMPING_STEP:
+            raise SceneError(
+                "run.dt", scene.run.dt,
+                f"is {dt:.4g}, so 2*gamma*dt = {2 * g * dt:.3g} exceeds {GEAR3_MAX_DAMPING_STEP}, "
+                "the bound under which fix gear3 keeps the dashpots stable in dense packings",
+                f'use dt <= {GEAR3_MAX_DAMPING_STEP / (2 * g):.4g}, or integrator = "verlet" '
+                f"(stable up to 2*gamma*dt = 0.5)",
+            )
     state = make_state(scene)
     if len(state.velocities) == 0:
         return
@@ -213,8 +235,13 @@ class Balance:
 
     @property
     def residual(self) -> float:
-        """(injected - dissipated - delta_E) / injected: 0 for exact integration."""
-        return (self.injected - self.dissipated - self.delta_E) / self.injected if self.injected else math.nan
+        """(injected - dissipated - delta_E) / throughput: 0 for exact integration.
+
+        The throughput is the larger of the energy injected and dissipated: the two are
+        equal in a steady state, and a run that mostly dissipates its initial kinetic
+        energy is judged against that energy, not against a small injection."""
+        scale = max(self.injected, self.dissipated)
+        return (self.injected - self.dissipated - self.delta_E) / scale if scale > 0 else math.nan
 
 
 def energy_balance(df: pd.DataFrame, t_start: float = 0.0) -> Balance:

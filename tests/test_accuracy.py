@@ -1,0 +1,170 @@
+"""The accuracy-cost study: its pieces on hand-built data, and `selfprop accuracy --quick`."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from selfprop.cli import main
+from selfprop.initial import make_state
+from selfprop.scene import tc_undamped
+from selfprop.workflows.accuracy import (
+    FULL,
+    QUICK,
+    StatePoint,
+    balance_residual,
+    collision_scene,
+    compare_to_reference,
+    dt_rule,
+    loop_time,
+    run_study,
+)
+
+
+# ------------------------------------------------------------ hand-built cases
+def test_collision_scene_geometry() -> None:
+    """Phases spread uniformly over one step; contacts start exactly at t0; nothing touches."""
+    scene, collisions = collision_scene("verlet", 20, 5.0, FULL)
+    dt = tc_undamped(FULL.Y) / 20
+    pos = make_state(scene).positions
+    R = FULL.R
+    pairs = [c for c in collisions if c.kind == "pair"]
+    walls = [c for c in collisions if c.kind == "wall"]
+    assert len(pairs) == len(walls) == FULL.n_phases
+    phases = np.array(sorted(c.phase for c in pairs))
+    assert np.allclose(phases, (np.arange(FULL.n_phases) + 0.5) / FULL.n_phases)
+    for c in pairs:
+        i, j = c.ids[0] - 1, c.ids[1] - 1
+        gap = pos[j, 0] - pos[i, 0] - 2 * R
+        # closing speed 2; positions near x = 13 carry 2e-15 of roundoff
+        assert math.isclose(gap / 2.0, c.t0, rel_tol=0, abs_tol=1e-13)
+        assert math.isclose(c.t0 / dt, 2 + c.phase, rel_tol=1e-12)
+    for c in walls:
+        assert math.isclose(pos[c.ids[0] - 1, 0] - R, c.t0, rel_tol=0, abs_tol=1e-13)  # speed 1 to x = 0
+
+
+def _states(values: dict[tuple[str, int], tuple[float, float]]) -> pd.DataFrame:
+    return pd.DataFrame([
+        {"state": "gas", "integrator": integ, "k": k, "E": e, "E_sig": s, "abs_M": 1.0, "abs_M_sig": 0.1}
+        for (integ, k), (e, s) in values.items()
+    ])
+
+
+def test_reference_is_the_inverse_variance_mean_of_the_finest_runs() -> None:
+    states = _states({("verlet", 200): (100.0, 1.0), ("gear3", 200): (103.0, 2.0), ("verlet", 5): (110.0, 1.0)})
+    out = compare_to_reference(states)
+    ref = (100.0 / 1 + 103.0 / 4) / (1 + 1 / 4)
+    ref_sig = 1 / math.sqrt(1 + 1 / 4)
+    row = out[out["k"] == 5].iloc[0]
+    assert math.isclose(row["E_ref"], ref)
+    assert math.isclose(row["E_err"], 110.0 / ref - 1)
+    assert math.isclose(row["E_err_sig"], math.hypot(1.0, ref_sig) / ref)
+
+
+def _row(integ: str, k: int, *, e: float = 0.0, tc: float = 0.0, E: float = 0.0, E_sig: float = 0.0,
+         bal: float = 0.0) -> dict[str, float | str]:
+    return {"integrator": integ, "k": k, "dt": 1.0 / k, "bias_err_e": e, "bias_err_tc": tc,
+            "gas_E_err": E, "gas_E_err_sig": E_sig, "gas_balance": bal,
+            "gas_abs_M_err": 0.5, "gas_abs_M_err_sig": 0.01, "cost_per_disk_time": k * 1e-6}
+
+
+def test_dt_rule_takes_the_cheapest_k_that_passes_as_all_finer_ones_do() -> None:
+    gas = [StatePoint("gas", 15, 0.45, 5, 2)]  # disordered: its <|M|> (50 % off here) is not gated
+    table = pd.DataFrame([
+        _row("verlet", 200), _row("verlet", 50, tc=0.005),
+        # a 2 % deviation with a 1 % sigma is not significantly above 1 %
+        _row("verlet", 20, E=0.02, E_sig=0.01),
+        _row("verlet", 10, tc=0.02),  # fails: deterministic error above 1 %
+        _row("verlet", 5),  # passes again, but a coarser k after a failure is never chosen
+        _row("gear3", 200), _row("gear3", 50, bal=0.011),
+    ])
+    rule = dt_rule(table, gas, 0.01)
+    assert rule["verlet"]["k"] == 20 and rule["verlet"]["coarser_fails"] == ["collision t_c"]
+    assert rule["gear3"]["k"] == 200 and rule["gear3"]["coarser_fails"] == ["gas balance"]
+    table.loc[table["k"] == 20, "gas_E_err"] = 0.031  # now 3.1 % - 2 sigma > 1 %
+    assert dt_rule(table, gas, 0.01)["verlet"]["k"] == 50
+
+
+def test_balance_residual_of_an_exact_and_a_leaky_bookkeeping() -> None:
+    t = np.linspace(0.0, 10.0, 101)
+    p_in, p_out = 3.0, 1.0
+    exact = pd.DataFrame({"time": t, "P_in_avg": p_in, "P_diss_avg": p_out, "E": 5.0 + (p_in - p_out) * t})
+    res, sig = balance_residual(exact)
+    assert abs(res) < 1e-12 and sig < 1e-12
+    # 1 % of the injected energy missing from E
+    leaky = exact.assign(E=5.0 + (p_in - p_out - 0.01 * p_in) * t)
+    res, _ = balance_residual(leaky)
+    assert math.isclose(res, 0.01, rel_tol=1e-9)
+
+
+def test_loop_time_sums_every_run_of_a_log(tmp_path: Path) -> None:
+    log = tmp_path / "log.lammps"
+    log.write_text("Loop time of 1.5 on 1 procs for 100 steps with 10 atoms\n\n"
+                   "Loop time of 0.25 on 1 procs for 20 steps with 10 atoms\n")
+    assert loop_time(log) == 1.75
+    log.write_text("ERROR: something\n")
+    with pytest.raises(RuntimeError, match="did not finish"):
+        loop_time(log)
+
+
+# ---------------------------------------------------------------- the study
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("accuracy")
+    assert main(["accuracy", "--quick", "-o", str(out)]) == 0
+    return out
+
+
+@pytest.mark.slow
+def test_quick_study_writes_table_plot_and_rule(quick: Path) -> None:
+    table = pd.read_csv(quick / "accuracy.csv")
+    assert sorted(table["integrator"].unique()) == ["gear3", "verlet"]
+    assert sorted(table["k"].unique()) == list(QUICK.k_values)
+    for col in ("bias_err_e", "bias_err_tc", "gas_E_err", "gas_E_err_sig", "vortex_abs_M_err",
+                "gas_balance", "vortex_balance_sig", "cost_per_time", "cost_per_disk_time"):
+        assert table[col].notna().all(), col
+    md = (quick / "accuracy.md").read_text()
+    assert md.count("\n| verlet |") == md.count("\n| gear3 |") == len(QUICK.k_values)
+    assert "cheapest" in md or "no dt of the study" in md
+    png = (quick / "accuracy.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+    assert (quick / "collisions.csv").exists() and (quick / "states.csv").exists()
+    assert (quick / "accuracy.json").exists()
+
+
+@pytest.mark.slow
+def test_quick_study_numbers_behave(quick: Path) -> None:
+    """What must hold even in short runs: collision errors shrink with dt (t_c at first order
+    for Verlet, third for gear3), cost grows in proportion to k, overlaps stay small."""
+    table = pd.read_csv(quick / "accuracy.csv").set_index(["integrator", "k"])
+    ks = list(QUICK.k_values)
+    for integ, order in (("verlet", 1.0), ("gear3", 3.0)):
+        tc = [table.loc[(integ, k), "bias_err_tc"] for k in ks]
+        for a, b, ka, kb in zip(tc, tc[1:], ks, ks[1:], strict=False):
+            assert math.log(a / b) / math.log(kb / ka) > 0.8 * order
+    cost = [table.loc[("verlet", k), "cost_per_time"] for k in ks]
+    # 20x more steps per time unit from k = 5 to 100; timings are noisy, so only 5x is required
+    assert cost[-1] > 5 * cost[0]
+    assert (table["gas_max_overlap"] < 0.5).all()
+
+
+@pytest.mark.slow
+def test_study_reuses_finished_runs(quick: Path) -> None:
+    before = pd.read_csv(quick / "states.csv")
+    t0 = time.perf_counter()
+    result = run_study(quick, QUICK)
+    # the steady-state runs (most of the cost) are reused; the collisions are redone (~1 s)
+    assert time.perf_counter() - t0 < 10
+    after = result.states.sort_values(["state", "integrator", "k"]).reset_index(drop=True)
+    before = before.sort_values(["state", "integrator", "k"]).reset_index(drop=True)
+    assert np.allclose(after["E"], before["E"]) and np.allclose(after["loop_s"], before["loop_s"])
+
+
+def test_accuracy_cli_refuses_bad_jobs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["accuracy", "--jobs", "0", "-o", str(tmp_path)]) == 2
+    assert "--jobs" in capsys.readouterr().err

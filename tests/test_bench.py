@@ -1,0 +1,167 @@
+"""Smoke tests of the benchmarks (workflows/bench.py): each runs at tiny sizes and
+returns well-formed figures. Nothing here asserts a speed."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from selfprop.cli import main
+from selfprop.workflows import bench
+
+LOG = """\
+Per MPI rank memory allocation (min/avg/max) = 4.5 | 4.6 | 4.75 Mbytes
+   Step          Time
+         0   0
+       100   0.01
+Loop time of 0.5 on 2 procs for 100 steps with 1000 atoms
+
+Performance: 1 tau/day, 2 timesteps/s, 3 Matom-step/s
+98.0% CPU use with 2 MPI tasks x 1 OpenMP threads
+
+MPI task timing breakdown:
+Section |  min time  |  avg time  |  max time  |%varavg| %total
+---------------------------------------------------------------
+Pair    | 0.1        | 0.2        | 0.3        |   0.0 | 40.00
+Neigh   | 0.01       | 0.02       | 0.03       |   0.0 |  4.00
+Modify  | 0.2        | 0.25       | 0.3        |   0.0 | 50.00
+Other   |            | 0.03       |            |       |  6.00
+
+Thread timing breakdown (MPI rank 0):
+Section |  min time  |  avg time  |  max time  |%varavg| %total
+---------------------------------------------------------------
+Pair    | 9.0        | 9.0        | 9.0        |   0.0 | 99.00
+
+Neighbor list builds = 7
+Dangerous builds = 1
+"""
+
+
+def finite_positive(x: Any) -> bool:
+    return isinstance(x, float | int) and math.isfinite(x) and x > 0
+
+
+def positive_or_nan(x: Any) -> bool:
+    """CPU-time figures are NaN where LAMMPS's CPU clock cannot resolve a tiny loop."""
+    return isinstance(x, float) and (math.isnan(x) or x > 0)
+
+
+def test_parse_timing_reads_loop_cpu_sections_memory_and_builds() -> None:
+    t = bench.parse_timing(LOG)
+    assert (t.loop_s, t.steps, t.atoms, t.ranks, t.threads) == (0.5, 100, 1000, 2, 1)
+    assert t.cpu_frac == pytest.approx(0.98)
+    # the MPI table only, not the per-thread one after it
+    assert t.sections == {"Pair": 0.2, "Neigh": 0.02, "Modify": 0.25, "Other": 0.03}
+    assert t.memory_mb == 4.75
+    assert (t.neigh_builds, t.dangerous_builds) == (7, 1)
+    assert t.wall_ns == pytest.approx(1e9 * 0.5 / 1e5)
+    assert t.cpu_ns == pytest.approx(1e9 * 0.5 * 0.98 * 2 / 1e5)
+    with pytest.raises(RuntimeError, match="Loop time"):
+        bench.parse_timing("no run here")
+
+
+def test_set_command_replaces_a_line_or_adds_it_before_the_time_step() -> None:
+    text = "neighbor        0.3 bin\nthermo 100\ntimestep        0.1\nrun 10\n"
+    out = bench.set_command(text, "neighbor", "neighbor        0.1 bin")
+    assert out.splitlines()[0] == "neighbor        0.1 bin"
+    out = bench.set_command(text, "atom_modify", "atom_modify     sort 0 0.0")
+    assert out.splitlines()[2:4] == ["atom_modify     sort 0 0.0", "timestep        0.1"]
+
+
+def test_kernel_deck_numbers_each_copy_of_the_drive() -> None:
+    scene = bench.bench_scene(50, driver="addforce")
+    text = bench.kernel_deck(scene, 10, copies=3)
+    assert "fix             drive3 all addforce v_drive3_fx v_drive3_fy 0.0" in text
+    assert "v_drive1_on" in text and "P_in" not in text
+    assert "drive" not in bench.kernel_deck(bench.bench_scene(50, a=0.0), 10, copies=3).split("\n", 1)[1]
+
+
+def test_paired_ratio_is_the_median_of_run_by_run_ratios() -> None:
+    def t(loop: float) -> bench.Timing:
+        return bench.Timing(loop, 1.0, 10, 10, 1, 1, {}, 1.0, 0, 0)
+
+    a = [t(2.0), t(3.0), t(10.0)]
+    b = [t(1.0), t(1.0), t(1.0)]
+    assert bench.paired_ratio(a, b) == 3.0
+    assert bench.spread(bench.paired_ratios(a, b)) == "2-10"
+
+
+def test_drivers(tmp_path: Path) -> None:
+    res = bench.bench_drivers(tmp_path, sizes=(50,), v_rms=2.0, repeats=1, disk_steps=2e4,
+                              kernel_disk_steps=1e5, kernel_copies=2, slow_divisor=4)
+    rows = res["rows"]
+    assert {(r["deck"], r["driver"]) for r in rows} == {
+        (d, v) for d in ("full", "kernel") for v in bench.DRIVE_VARIANTS}
+    for r in rows:
+        assert positive_or_nan(r["cpu_ns"]) and finite_positive(r["wall_ns"])
+        assert positive_or_nan(r["ratio_vs_propel_self"])
+        if r["driver"] == "propel_self" and not math.isnan(r["cpu_ns"]):
+            assert r["ratio_vs_propel_self"] == 1.0
+        if r["driver"] != "none":
+            assert math.isfinite(r["drive_cpu_ns"])
+    assert "selfprop / propel_self" in bench.format_result(res)
+
+
+def test_scaling_and_memory(tmp_path: Path) -> None:
+    res = bench.bench_scaling(tmp_path, sizes=(50, 200), v_rms=2.0, repeats=1, disk_steps=5e3, min_steps=20)
+    assert [r["N"] for r in res["rows"]] == [50, 200]
+    for r in res["rows"]:
+        assert positive_or_nan(r["cpu_ns"]) and finite_positive(r["lammps_mb"]) and finite_positive(r["max_rss_mb"])
+    assert finite_positive(res["flatness_wall"]) and math.isfinite(res["marginal_rss_bytes_per_disk"])
+    assert "max/min cost per disk-step" in bench.format_result(res)
+
+
+@pytest.mark.mpi
+def test_mpi(tmp_path: Path) -> None:
+    res = bench.bench_mpi(tmp_path, sizes=(200,), v_rms=2.0, repeats=1, disk_steps=5e3, min_steps=20)
+    assert [r["ranks"] for r in res["rows"]] == [1, 2]
+    assert res["rows"][0]["speedup"] == 1.0
+    assert all(finite_positive(r["speedup"]) and finite_positive(r["loop_s"]) for r in res["rows"])
+
+
+def test_sweep_throughput_and_overhead(tmp_path: Path) -> None:
+    res = bench.bench_sweep(tmp_path, repeats=1, n_gamma=2, t_equil=0.02, t_measure=0.03,
+                            grid={"drive.a": [1.0, 5.0]}, overhead_n=50, overhead_steps=200, overhead_repeats=1)
+    rows = res["rows"]
+    assert [r["workers"] for r in rows] == [1, 2]
+    assert all(r["runs"] == 6 and finite_positive(r["runs_per_min"]) for r in rows)
+    ov = res["overhead"]
+    assert ov["steps"] == 200 and finite_positive(ov["loop_s"])
+    assert math.isfinite(ov["overhead_fresh_frac"]) and math.isfinite(ov["overhead_continued_frac"])
+    assert set(ov["pieces_s"]) >= {"render_deck", "data_file", "instance_start", "process_start_lmp"}
+    assert "per-run overhead" in bench.format_result(res)
+
+
+def test_rsa() -> None:
+    res = bench.bench_rsa(sizes=(300,), repeats=1)
+    (row,) = res["rows"]
+    assert row["N"] == 300 and row["overlaps"] == 0 and row["C"] == pytest.approx(0.45)
+    assert finite_positive(row["time_s"])
+
+
+def test_tuning(tmp_path: Path) -> None:
+    variants = [v for v in bench.tuning_variants() if v.name in ("as rendered", "skin 0.1 d", "every 5")]
+    variants.append(bench.Variant("thermo", "thermo 20 sample 10", scene={"run.thermo_every": 20}))
+    variants.append(bench.Variant("omp", "omp 1 thread", args=("-sf", "omp", "-pk", "omp", "1")))
+    res = bench.bench_tuning(tmp_path, sizes=(60,), v_rms=2.0, repeats=1, disk_steps=6e3, min_steps=50,
+                             variants=variants)
+    rows = res["rows"]
+    assert [r["variant"] for r in rows] == [v.name for v in variants]
+    assert all(positive_or_nan(r["ratio"]) and r["dangerous_builds"] >= 0 for r in rows)
+    assert all(finite_positive(r["wall_ns"]) for r in rows)
+    assert "| tuning" not in bench.format_result(res) and "skin 0.1 d" in bench.format_result(res)
+
+
+def test_steady_speed(tmp_path: Path) -> None:
+    assert finite_positive(bench.steady_speed(tmp_path, t_equil=0.02, t_measure=0.03))
+
+
+def test_cli_runs_one_benchmark_and_refuses_bad_repeats(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "rsa", "--quick", "-o", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "## rsa" in out and "machine:" in out
+    assert (tmp_path / "bench.json").exists() and (tmp_path / "bench.md").exists()
+    assert main(["bench", "rsa", "--repeats", "0"]) == 2
