@@ -37,8 +37,8 @@ from selfprop.analysis import pipeline
 from selfprop.analysis.dump import iter_frames, scan_dump
 
 #: Scenes dump nothing by default; this is the interval the benchmark (and the docs) take as
-#: the default when a dump is wanted: 1000 steps = 0.14 time units at dt = tc/50, Y = 1e5,
-#: about one mean free time at C = 0.45, so successive frames are nearly independent.
+#: the default when a dump is wanted: 1000 steps = 0.35 time units at the default dt = tc/20,
+#: Y = 1e5, a few mean free times at C = 0.45, so successive frames are nearly independent.
 DEFAULT_DUMP_EVERY = 1000
 #: a run of the default scene: t_equil + t_measure
 RUN_TIME = 30.0

@@ -42,6 +42,7 @@ from selfprop.analysis.stats import mean_with_error, mser_truncation
 from selfprop.deck import DECK_NAME, DUMP_NAME, LOG_NAME, SCENE_JSON, Deck, write_deck
 from selfprop.engine import parse_log, parse_log_text, restart_step, run_inprocess, run_lmp
 from selfprop.errors import RunError, SceneError, read_input
+from selfprop.guards import preflight, raise_if_tripped
 from selfprop.mapping import to_lammps
 from selfprop.scene import Scene, scene_from_dict
 
@@ -220,6 +221,7 @@ def run_scene(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inproce
 
     A LAMMPS failure raises RunError (LAMMPS's message and the directory) after the
     FAILED marker and the tables of the partial log are written."""
+    preflight(scene)
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     with run_lock(d) as lock:
@@ -232,6 +234,7 @@ def run_scene(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inproce
             df = execute(deck, np_ranks=np_ranks, inprocess=inprocess, pass_fds=(lock,))
         except RunError as exc:
             _mark_failed(d, exc, lambda: parse_log(d / LOG_NAME))
+            raise_if_tripped(exc, d)
             raise
         return _finish(d, scene, df, time.perf_counter() - t0, np_ranks)
 
@@ -445,5 +448,6 @@ def resume_run(directory: str | Path, *, np_ranks: int = 1, inprocess: bool = Fa
             df = merged_thermo(d / LOG_NAME, scene.run.thermo_every)
         except RunError as exc:
             _mark_failed(d, exc, lambda: merged_thermo(d / LOG_NAME, scene.run.thermo_every))
+            raise_if_tripped(exc, d)
             raise
         return _finish(d, scene, df, time.perf_counter() - t0, np_ranks, resumed=resumes_in_log(d / LOG_NAME))

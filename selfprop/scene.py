@@ -40,9 +40,15 @@ TRIANGULAR_MAX_C = math.pi / (2 * math.sqrt(3))
 #: dt may not exceed tc / DT_MIN_FRACTION (tc: the undamped binary contact time)
 DT_MIN_FRACTION = 5.0
 #: default time step: tc / DEFAULT_DT_FRACTION (justified by `selfprop accuracy`)
-DEFAULT_DT_FRACTION = 50.0
+DEFAULT_DT_FRACTION = 20.0
 #: the fastest dashpot decay rate (2*gamma for a pair) must be resolved: 2*gamma*dt <= this
 MAX_DAMPING_STEP = 0.5
+#: the same bound for fix gear3. Its corrector (coefficients for second-order equations)
+#: is stable on a pure drag v' = -lambda v only for lambda*dt < 0.53 (tests/test_gear3.py),
+#: and in a dense triangular packing the fastest dashpot mode decays about 4.4 times faster
+#: than a lone pair's 2*gamma: with gamma = 0.95 sqrt(2Y), C = 0.85, 2*gamma*dt = 0.12 runs,
+#: 0.15 and above blow the energy balance up. Verlet's explicit drag is stable to lambda*dt < 2.
+GEAR3_MAX_DAMPING_STEP = 0.12
 
 WALLS = ("dissipative", "elastic", "periodic")
 INITS = ("auto", "rsa", "square", "triangular", "explicit")
@@ -479,6 +485,14 @@ def validate(scene: Scene) -> None:
             "run.dt", r.dt, f"is {dt:.4g}, so 2*{g_name}*dt = {2 * g_max * dt:.3g} exceeds {MAX_DAMPING_STEP} "
             "(the dashpot decay time is not resolved)",
             f"use dt <= {MAX_DAMPING_STEP / (2 * g_max):.4g}",
+        )
+    if r.integrator == "gear3" and 2.0 * g_max * dt > GEAR3_MAX_DAMPING_STEP and not r.allow_large_dt:
+        raise SceneError(
+            "run.dt", r.dt,
+            f"is {dt:.4g}, so 2*{g_name}*dt = {2 * g_max * dt:.3g} exceeds {GEAR3_MAX_DAMPING_STEP}, "
+            "the bound under which fix gear3 keeps the dashpots stable in dense packings",
+            f'use dt <= {GEAR3_MAX_DAMPING_STEP / (2 * g_max):.4g}, or integrator = "verlet" '
+            f"(stable up to 2*gamma*dt = {MAX_DAMPING_STEP})",
         )
     _number("run.t_equil", r.t_equil, nonneg=True)
     _number("run.t_measure", r.t_measure, nonneg=True)

@@ -79,6 +79,34 @@ def test_kernel_deck_numbers_each_copy_of_the_drive() -> None:
     assert "drive" not in bench.kernel_deck(bench.bench_scene(50, a=0.0), 10, copies=3).split("\n", 1)[1]
 
 
+def test_alternating_deck_switches_only_what_differs() -> None:
+    common = "units lj\nread_data data.lmp\nfix integrate all nve\n"
+    decks = {
+        "base": common + "neighbor 0.3 bin\nfix power all ave/time 10 10 100 v_a\ntimestep 0.1\nrun 100\n",
+        "skin": common + "neighbor 0.1 bin\nfix power all ave/time 10 10 100 v_a\ntimestep 0.1\nrun 100\n",
+        "bare": common + "neighbor 0.3 bin\nvariable b equal 1\natom_modify sort 0 0.0\ntimestep 0.1\nrun 100\n",
+    }
+    text, sequence = bench.alternating_deck(decks, 50, 2)
+    # the second round starts one deck later and runs backwards
+    assert sequence == ["base", "skin", "bare", "base", "bare", "skin"]
+    lines = text.splitlines()
+    head = lines[: lines.index("run             50")]
+    # the base deck's head, then the variable only one deck defines
+    assert head == [*common.splitlines(), "neighbor 0.3 bin", "fix power all ave/time 10 10 100 v_a",
+                    "timestep 0.1", "variable b equal 1"]
+    power, sort_default = "fix power all ave/time 10 10 100 v_a", "atom_modify     sort 1000 0.0"
+    assert lines[len(head):] == [
+        "run             50",  # base
+        "neighbor 0.1 bin", "run             50",  # skin
+        "neighbor 0.3 bin", "unfix           power", "atom_modify sort 0 0.0", "run             50",  # bare
+        power, sort_default, "run             50",  # base
+        "unfix           power", "atom_modify sort 0 0.0", "run             50",  # bare
+        "neighbor 0.1 bin", power, sort_default, "run             50",  # skin
+    ]
+    with pytest.raises(ValueError, match="pair_style"):
+        bench.alternating_deck({"a": "pair_style zero 1\nrun 1\n", "b": "pair_style zero 2\nrun 1\n"}, 1, 1)
+
+
 def test_paired_ratio_is_the_median_of_run_by_run_ratios() -> None:
     def t(loop: float) -> bench.Timing:
         return bench.Timing(loop, 1.0, 10, 10, 1, 1, {}, 1.0, 0, 0)
@@ -91,10 +119,11 @@ def test_paired_ratio_is_the_median_of_run_by_run_ratios() -> None:
 
 def test_drivers(tmp_path: Path) -> None:
     res = bench.bench_drivers(tmp_path, sizes=(50,), v_rms=2.0, repeats=1, disk_steps=2e4,
-                              kernel_disk_steps=1e5, kernel_copies=2, slow_divisor=4)
+                              kernel_disk_steps=1e5, kernel_copies=2, slow_divisor=4, alt_rounds=2)
     rows = res["rows"]
     assert {(r["deck"], r["driver"]) for r in rows} == {
-        (d, v) for d in ("full", "kernel") for v in bench.DRIVE_VARIANTS}
+        *((d, v) for d in ("full", "kernel") for v in bench.DRIVE_VARIANTS),
+        *(("kernel-alt", v) for v in ("none", "selfprop", "propel_self"))}
     for r in rows:
         assert positive_or_nan(r["cpu_ns"]) and finite_positive(r["wall_ns"])
         assert positive_or_nan(r["ratio_vs_propel_self"])
@@ -147,9 +176,13 @@ def test_tuning(tmp_path: Path) -> None:
     variants.append(bench.Variant("thermo", "thermo 20 sample 10", scene={"run.thermo_every": 20}))
     variants.append(bench.Variant("omp", "omp 1 thread", args=("-sf", "omp", "-pk", "omp", "1")))
     res = bench.bench_tuning(tmp_path, sizes=(60,), v_rms=2.0, repeats=1, disk_steps=6e3, min_steps=50,
-                             variants=variants)
+                             segment_disk_steps=6e3, rounds=2, variants=variants)
     rows = res["rows"]
-    assert [r["variant"] for r in rows] == [v.name for v in variants]
+    # settings take turns in one process; the omp run is a process of its own, with its own base
+    assert [(r["variant"], r["mode"]) for r in rows] == [
+        ("as rendered", "one process"), ("skin 0.1 d", "one process"), ("every 5", "one process"),
+        ("thermo 20 sample 10", "one process"), ("as rendered", "processes"), ("omp 1 thread", "processes")]
+    assert [r["samples"] for r in rows] == [2, 2, 2, 2, 1, 1]
     assert all(positive_or_nan(r["ratio"]) and r["dangerous_builds"] >= 0 for r in rows)
     assert all(finite_positive(r["wall_ns"]) for r in rows)
     assert "| tuning" not in bench.format_result(res) and "skin 0.1 d" in bench.format_result(res)

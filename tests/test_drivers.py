@@ -60,7 +60,7 @@ GAS = {
     "disks": {"C": 0.45, "m": 1.7, "seed": 7},
     "contact": {"gamma": 2.0},
     "drive": {"a": 2.0},
-    "run": {"t_equil": 5.0, "t_measure": 20.0},
+    "run": {"t_equil": 5.0, "t_measure": 40.0},
 }
 
 

@@ -402,7 +402,8 @@ def test_lammps_failure(name: str, tmp_path: Path, capsys: pytest.CaptureFixture
         argv += ["--templates", str(tmp_path / "tpl")]
     assert cli.main(argv) == 1
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("selfprop: run failed: LAMMPS failed: " + words), err
+    # a guard's trip is explained first; LAMMPS's own message is always in the line
+    assert err.count("\n") == 1 and err.startswith("selfprop: run failed: ") and words in err, err
     out = tmp_path / "out"
     assert f"(run directory: {out})" in err
     # marked failed, with LAMMPS's message; everything written so far is kept

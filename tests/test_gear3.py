@@ -116,7 +116,7 @@ def test_damped_oscillator_error_order(tmp_path: Path) -> None:
 def test_drag_stability_limit(tmp_path: Path, rate_dt: float, stable: bool) -> None:
     """A pure drag v' = -lambda v (fix viscous): gear3's corrector, built for forces that
     depend on positions, is stable only for lambda dt < 0.54 (measured; Verlet: 2). This is
-    the origin of workflows.guards.GEAR3_MAX_DAMPING_STEP."""
+    the origin of selfprop.scene.GEAR3_MAX_DAMPING_STEP."""
     _, v = _run(_one_atom("gear3", rate_dt, 60, before="fix drag all viscous 1.0"), tmp_path)
     speed = float(np.hypot(*v[0]))
     if stable:

@@ -20,11 +20,11 @@ import pytest
 
 from selfprop.analysis.stats import mean_with_error
 from selfprop.deck import write_deck
-from selfprop.engine import parse_log, run_inprocess
+from selfprop.engine import parse_log, run_inprocess, run_lmp
 from selfprop.errors import RunError, SceneError
+from selfprop.guards import GuardTripped, energy_balance, preflight, tripped
 from selfprop.run import run_scene
 from selfprop.scene import Scene, scene_from_dict
-from selfprop.workflows.guards import GuardTripped, energy_balance, preflight, run_guarded, tripped
 
 Y = 1.0e5
 GAMMA_CRIT = math.sqrt(2 * Y)
@@ -45,7 +45,7 @@ def _final_atoms(run_dir: Path) -> int:
 
 def _run_healthy(scene: Scene, run_dir: Path, *, overlap_bound: float, balance_tol: float | None,
                  np_ranks: int = 1) -> tuple[pd.DataFrame, dict[str, Any]]:
-    summary = run_guarded(scene, run_dir, np_ranks=np_ranks)
+    summary = run_scene(scene, run_dir, np_ranks=np_ranks)
     df = parse_log(run_dir / "log.lammps")
     assert np.isfinite(df.to_numpy(dtype=float)).all(), "NaN or inf in the thermo output"
     assert _final_atoms(run_dir) == scene.N, "a disk was lost"
@@ -104,7 +104,7 @@ def test_strong_drive_on_soft_disks_is_stopped_by_the_guard(tmp_path: Path) -> N
     scene = _scene("a50soft", box={"L": 10.0}, disks={"C": 0.45}, contact={"gamma": 1.0},
                    drive={"a": 50.0}, run={"t_measure": 5.0, "sample_every": 10})
     with pytest.raises(GuardTripped) as info:
-        run_guarded(scene, tmp_path)
+        run_scene(scene, tmp_path)
     err = info.value
     assert err.cause == "overlap beyond limit"
     assert err.step is not None and err.step > 0
@@ -255,7 +255,7 @@ def test_gear3_damping_bound_is_checked_before_the_run() -> None:
     data = _pair(dt="tc/30", integrator="gear3")
     data["contact"] = {"gamma": 0.95 * GAMMA_CRIT}
     with pytest.raises(SceneError, match=r"2\*gamma\*dt = 0\.199 exceeds 0\.12.*use dt <= 0\.0001412"):
-        preflight(scene_from_dict(data))
+        scene_from_dict(data)
     data["run"]["integrator"] = "verlet"
     preflight(scene_from_dict(data))
 
@@ -265,9 +265,14 @@ def test_lost_disk_is_reported_with_its_step(tmp_path: Path) -> None:
     data = _pair(t_equil=0.0, t_measure=0.05)
     data["disks"]["velocities"] = [[-1.0e4, 0.0], [0.0, 0.0]]
     data["disks"]["positions"] = [[0.6, 5.0], [6.0, 5.0]]
+    scene = scene_from_dict(data)
+    # selfprop run refuses this before LAMMPS starts; the deck run by hand shows the guard
+    with pytest.raises(SceneError, match=r"overlap 89\.4 R"):
+        run_scene(scene, tmp_path)
+    write_deck(scene, tmp_path)
     with pytest.raises(RunError) as info:
-        run_scene(scene_from_dict(data), tmp_path)
-    err = tripped(info.value)
+        run_lmp(tmp_path)
+    err = tripped(info.value, tmp_path)
     assert err is not None and err.cause == "disk left the box" and err.step == 10
     assert "1 of 2 disks left" in str(err) and str(tmp_path) in str(err)
 

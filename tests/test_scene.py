@@ -17,6 +17,7 @@ import pytest
 
 from selfprop.errors import SceneError
 from selfprop.scene import (
+    DEFAULT_DT_FRACTION,
     DT_MIN_FRACTION,
     SECTIONS,
     SEED_MAX,
@@ -116,7 +117,7 @@ CASES: list[tuple[str, dict[str, Any], str, str, str, str]] = [
     ("overdamped gamma_n", with_(contact__gamma=None, contact__gamma_n=500.0, contact__gamma_s=1.0),
      "contact.gamma_n", "500.0", "critical damping", "allow_overdamped = true"),
     # time step
-    ("dt too large", with_(run__dt="tc/4"), "run.dt", "'tc/4'", f"above tc/{DT_MIN_FRACTION:g}", '"tc/50"'),
+    ("dt too large", with_(run__dt="tc/4"), "run.dt", "'tc/4'", f"above tc/{DT_MIN_FRACTION:g}", f'"tc/{DEFAULT_DT_FRACTION:g}"'),
     ("dt number too large", with_(run__dt=0.002), "run.dt", "0.002", "above tc/5 = 0.001405", "smaller dt"),
     ("dt zero", with_(run__dt=0.0), "run.dt", "0.0", "must be > 0", "positive"),
     ("dt garbage", with_(run__dt="fast"), "run.dt", "'fast'", "neither a number nor 'tc/K'", "tc/50"),
@@ -194,7 +195,7 @@ def test_C_and_N_agree_within_one_disk() -> None:
 
 def test_dt_forms() -> None:
     tc = tc_undamped(1e5)
-    assert resolve_dt(scene_from_dict(base())) == pytest.approx(tc / 50)
+    assert resolve_dt(scene_from_dict(base())) == pytest.approx(tc / DEFAULT_DT_FRACTION)
     assert resolve_dt(scene_from_dict(with_(run__dt="tc / 80"))) == pytest.approx(tc / 80)
     assert resolve_dt(scene_from_dict(with_(run__dt=1e-4))) == 1e-4
 

@@ -47,9 +47,9 @@ import pandas as pd
 from selfprop import mapping
 from selfprop.deck import LOG_NAME, render_deck, write_deck
 from selfprop.engine import open_lammps, parse_log, run_lmp
+from selfprop.guards import energy_balance
 from selfprop.run import load_summary, run_scene
 from selfprop.scene import Scene, scene_from_dict, tc_undamped
-from selfprop.workflows.guards import energy_balance
 
 INTEGRATORS = ("verlet", "gear3")
 

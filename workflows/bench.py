@@ -115,11 +115,21 @@ _RSS = re.compile(r"Maximum resident set size: (\S+) Mbyte")
 
 def parse_timing(text: str) -> Timing:
     """The timing of the last run in a LAMMPS log."""
+    return parse_timings(text)[-1]
+
+
+def parse_timings(text: str) -> list[Timing]:
+    """The timing of every run in a LAMMPS log, in order."""
     loops = list(_LOOP.finditer(text))
     if not loops:
         raise RuntimeError("no 'Loop time' line in the log: the run did not finish")
-    loop = loops[-1]
-    before, after = text[: loop.start()], text[loop.start():]
+    ends = [m.start() for m in loops[1:]] + [len(text)]
+    starts = [0] + [m.start() for m in loops[:-1]]
+    return [_timing(loop, text[start: loop.start()], text[loop.start(): end])
+            for loop, start, end in zip(loops, starts, ends, strict=True)]
+
+
+def _timing(loop: re.Match[str], before: str, after: str) -> Timing:
     cpu = _CPU.search(after)
     mems = _MEM.findall(before)
     builds, dangerous = _BUILDS.search(after), _DANGEROUS.search(after)
@@ -244,6 +254,104 @@ def spread(xs: Sequence[float]) -> str:
     return f"{min(vals):.3g}-{max(vals):.3g}" if len(vals) > 1 else "-"
 
 
+# ------------------------------------------------------------ alternation
+#: commands that set a run's parameters and may be given again between runs
+SETTINGS = ("neighbor", "neigh_modify", "atom_modify", "thermo", "thermo_style", "thermo_modify")
+#: what LAMMPS uses where a deck leaves a setting out (sort every 1000 steps, bins of
+#: half the neighbour cutoff)
+DEFAULTS = {"atom_modify": "atom_modify     sort 1000 0.0"}
+
+
+def _key(line: str) -> tuple[str, ...] | None:
+    tok = line.split()
+    if not tok or tok[0].startswith("#"):
+        return None
+    if tok[0] in ("fix", "compute", "variable") and len(tok) > 1:
+        return (tok[0], tok[1])
+    if tok[0] in SETTINGS:
+        return (tok[0],)
+    return ("line", line.strip())
+
+
+def _head(text: str) -> list[str]:
+    """A deck's lines before its run command (and the closing info line)."""
+    lines = text.splitlines()
+    i = next((k for k, ln in enumerate(lines) if ln.split()[:1] == ["run"]), len(lines))
+    return lines[:i]
+
+
+def alternating_deck(decks: dict[str, str], segment_steps: int, rounds: int) -> tuple[str, list[str]]:
+    """One input that runs every deck of ``decks`` in turn, segment_steps steps each time,
+    for ``rounds`` rounds (order rotated each round, reversed every other), switching
+    between them with the commands in which they differ: settings given again, fixes
+    redefined or unfixed. Variables and computes are defined once (they cost nothing
+    until read). Returns the input and the deck name of each of its runs, in order.
+
+    Why: neighbouring segments a fraction of a second apart see the same machine load,
+    so the ratio of two decks' loop times, segment by segment, is far less noisy than
+    that of two processes run one after the other. The decks must share everything
+    else (data file, pair style, walls) and their thermo and averaging periods must
+    divide segment_steps (a run's last step always prints thermo)."""
+    names = list(decks)
+    heads = {n: _head(t) for n, t in decks.items()}
+    keyed = {n: {k: ln for ln in h if (k := _key(ln)) is not None} for n, h in heads.items()}
+    base = names[0]
+    order: list[tuple[str, ...]] = []
+    for n in names:
+        order += [k for k in keyed[n] if k not in order]
+    toggled = [k for k in order if (k[0] == "fix" or k[0] in SETTINGS)
+               and len({keyed[n].get(k) for n in names}) > 1]
+    head = list(heads[base])
+    for k in order:
+        if k in toggled or k in keyed[base]:
+            continue
+        defs = {keyed[n][k] for n in names if k in keyed[n]}
+        if k[0] not in ("variable", "compute") or len(defs) > 1:
+            raise ValueError(f"decks differ in {' '.join(k)}, which cannot change between runs")
+        head.append(defs.pop())
+    current = {k: keyed[base].get(k) for k in toggled}
+    out, sequence = list(head), []
+    for r in range(rounds):
+        shift = r % len(names)
+        turn = names[shift:] + names[:shift]
+        for n in turn if r % 2 == 0 else reversed(turn):
+            for k in toggled:
+                want = keyed[n].get(k)
+                if want == current[k]:
+                    continue
+                if want is None:
+                    if k[0] == "fix":
+                        out.append(f"unfix           {k[1]}")
+                    elif k[0] in DEFAULTS:
+                        out.append(DEFAULTS[k[0]])
+                    else:
+                        raise ValueError(f"deck {n!r} leaves out {k[0]}, which has no known default")
+                else:
+                    out.append(want)
+                current[k] = want
+            out.append(f"run             {segment_steps}")
+            sequence.append(n)
+    return "\n".join(out) + "\n", sequence
+
+
+def run_alternating(directory: Path, decks: dict[str, str], data: Path, *, segment_steps: int, rounds: int,
+                    warmup_rounds: int = 1) -> dict[str, list[Timing]]:
+    """Run :func:`alternating_deck` in one ``lmp`` process; the timings of each deck, one
+    per round, the first warmup_rounds left out (caches, first neighbour lists)."""
+    text, sequence = alternating_deck(decks, segment_steps, rounds + warmup_rounds)
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / "in.lmp").write_text(_set_data(text, os.path.relpath(data, directory)))
+    run_timed(directory)
+    timings = parse_timings((directory / LOG_NAME).read_text(errors="replace"))
+    if len(timings) != len(sequence):
+        raise RuntimeError(f"{directory}: {len(timings)} runs in the log, {len(sequence)} in the input")
+    out: dict[str, list[Timing]] = {n: [] for n in decks}
+    skip = warmup_rounds * len(decks)
+    for name, t in list(zip(sequence, timings, strict=True))[skip:]:
+        out[name].append(t)
+    return out
+
+
 # ---------------------------------------------------------------- scenes
 def bench_scene(n: int, *, C: float = 0.5, driver: str = "selfprop", a: float = 1.0, gamma: float = 1.0,
                 thermo_every: int = 100, sample_every: int = 10, seed: int = 1) -> Scene:
@@ -308,12 +416,14 @@ def _is_drive_line(line: str) -> bool:
             and (tok[1].startswith("drive") or tok[1] == "P_in"))
 
 
-def kernel_deck(scene: Scene, steps: int, copies: int = 1) -> str:
+def kernel_deck(scene: Scene, steps: int, copies: int = 1, tag: str = "") -> str:
     """A deck where the drive dominates: the scene's own drive lines (as the template
     renders them) on free disks in a periodic box, with no contacts, walls, observables
     or guards, so that the loop is integrator + drive; and the drive ``copies`` times
     over (fixes drive1, drive2, ..., each with a/copies), so that it outweighs the
-    integrator. The power variables are left out: only the drive's per-step work is timed."""
+    integrator. The power variables are left out: only the drive's per-step work is timed.
+    ``tag`` goes into the names of the copies, so that decks of two drivers can take
+    turns in one process (:func:`run_alternating`)."""
     if copies > 1 and scene.drive.a > 0:
         scene = scene.with_updates({"drive.a": scene.drive.a / copies})
     else:
@@ -321,11 +431,11 @@ def kernel_deck(scene: Scene, steps: int, copies: int = 1) -> str:
     p = to_lammps(scene)
     lines = [ln for ln in render_deck(scene, p, n_steps=steps).splitlines()
              if _is_drive_line(ln) and ln.split()[1] != "P_in"]
-    if copies == 1:
+    if copies == 1 and not tag:
         drive = lines
     else:
         # every name the drive defines starts with "drive": number each copy's names
-        drive = [re.sub(r"(?<![A-Za-z])drive", f"drive{k}", ln) for k in range(1, copies + 1) for ln in lines]
+        drive = [re.sub(r"(?<![A-Za-z])drive", f"drive{tag}{k}", ln) for k in range(1, copies + 1) for ln in lines]
     return "\n".join([
         f"# selfprop bench: drive-only deck ({scene.drive.driver if scene.drive.a > 0 else 'no drive'}"
         f" x {copies})",
@@ -407,13 +517,17 @@ SLOW_DRIVERS = ("addforce", "python_callback")
 
 def bench_drivers(workdir: Path, sizes: Sequence[int] = (400, 25_000), *, v_rms: float, repeats: int = 5,
                   disk_steps: float = 1e7, kernel_disk_steps: float = 2e7, kernel_copies: int = 8,
-                  slow_divisor: int = 10, variants: Sequence[str] = DRIVE_VARIANTS) -> dict[str, Any]:
+                  slow_divisor: int = 10, alt_rounds: int = 10,
+                  variants: Sequence[str] = DRIVE_VARIANTS) -> dict[str, Any]:
     """Each driver in two decks, with the no-drive deck of each as the baseline:
 
     * ``full``: the production deck as the template renders it (walls, contacts,
       observables, guards; each driver with its own power accounting);
     * ``kernel``: integrator + drive on free disks, the drive kernel_copies times over
-      (:func:`kernel_deck`), so that the drive dominates the loop.
+      (:func:`kernel_deck`), so that the drive dominates the loop;
+    * ``kernel-alt``: the kernel decks of no drive, selfprop and propel_self taking
+      turns in one process, alt_rounds segments each (:func:`run_alternating`): the
+      least noisy of the three on a shared machine.
 
     ``drive_cpu_ns`` is the cost over the baseline per disk-step and per drive copy. The
     slow drivers run slow_divisor times fewer steps and one copy (all compared per
@@ -437,10 +551,21 @@ def bench_drivers(workdir: Path, sizes: Sequence[int] = (400, 25_000), *, v_rms:
                 cb = python_drive_callback(scene) if v == "python_callback" else None
                 cases.append(make_case(root, f"{deck}-{v}", text, data, callback=cb))
         times = interleave(cases, repeats)
-        for deck in ("full", "kernel"):
+        # the two C++ drives and no drive, taking turns in one process
+        steps = _steps(kernel_disk_steps / alt_rounds, n, 100)
+        alt = [v for v in ("none", "selfprop", "propel_self") if v in variants]
+        if "propel_self" in alt:
+            decks = {v: kernel_deck(_drive_scene(n, v), steps, 1 if v == "none" else kernel_copies, tag=v[:2])
+                     for v in alt}
+            times.update({f"kernel-alt-{v}": ts for v, ts in run_alternating(
+                root / "kernel-alternating", decks, data, segment_steps=steps, rounds=alt_rounds).items()})
+            copies.update({f"kernel-alt-{v}": 1 if v == "none" else kernel_copies for v in alt})
+        for deck in ("full", "kernel", "kernel-alt"):
             base = times.get(f"{deck}-none")
             ref = times.get(f"{deck}-propel_self")
             for v in variants:
+                if f"{deck}-{v}" not in times:
+                    continue
                 ts = times[f"{deck}-{v}"]
                 ncopy = copies[f"{deck}-{v}"]
                 row: dict[str, Any] = {
@@ -807,24 +932,23 @@ def tuning_variants() -> list[Variant]:
     for s in (0.1, 0.2, 0.5):
         v.append(Variant("skin", f"skin {s:g} d", (("neighbor", f"neighbor        {s * d:g} bin"),)))
     v.append(Variant("binning", "nsq", (("neighbor", f"neighbor        {0.3 * d:g} nsq"),), max_n=2_000))
-    for every in (2, 5, 10, 20):
+    for every in (5, 10, 20):
         v.append(Variant("neigh_modify", f"every {every}",
                          (("neigh_modify", f"neigh_modify    delay 0 every {every} check yes"),)))
-    # LAMMPS sorts atoms spatially every 1000 steps by default; these runs are shorter,
-    # so the lattice's row-by-row order is what the base run keeps. The shuffled runs
-    # show what order is worth (RSA states start shuffled) and what sorting recovers.
+    # LAMMPS sorts atoms spatially every 1000 steps by default. A lattice lists disks
+    # row by row (neighbours in space are neighbours in memory); RSA lists them in the
+    # random order it placed them, which the shuffled runs reproduce.
     sort_off = ("atom_modify", "atom_modify     sort 0 0.0")
     sort_100 = ("atom_modify", "atom_modify     sort 100 0.0")
     v.append(Variant("sort", "sort off", (sort_off,)))
-    v.append(Variant("sort", "sort 100", (sort_100,)))
     v.append(Variant("sort", "shuffled, sort off", (sort_off,), shuffled=True))
     v.append(Variant("sort", "shuffled, sort 100", (sort_100,), shuffled=True))
     for thermo, sample in ((1000, 10), (100, 100), (1000, 100), (10, 10)):
         v.append(Variant("thermo", f"thermo {thermo} sample {sample}",
                          scene={"run.thermo_every": thermo, "run.sample_every": sample}))
     # what the deck's parts cost: diagnostics, not options
-    v.append(Variant("anatomy", "periodic, no walls", scene={"box.walls": "periodic"}))
     v.append(Variant("anatomy", "no guards", drop=r"^fix\s+guard_"))
+    v.append(Variant("anatomy", "periodic, no walls", scene={"box.walls": "periodic"}))
     v.append(Variant("anatomy", "no drive", scene={"drive.a": 0.0}))
     v.append(Variant("omp", "omp 1 thread", args=("-sf", "omp", "-pk", "omp", "1"), min_n=10_000))
     v.append(Variant("omp", "omp 2 threads", threads=2, args=("-sf", "omp", "-pk", "omp", "2"), min_n=10_000))
@@ -832,42 +956,68 @@ def tuning_variants() -> list[Variant]:
     return v
 
 
+def _alternates(v: Variant) -> bool:
+    """Whether the variant can take turns with the base deck inside one process."""
+    return not (v.shuffled or v.parallel or v.args
+                or set(v.scene) - {"run.thermo_every", "run.sample_every"})
+
+
+def _variant_text(v: Variant, n: int, steps: int) -> str:
+    scene = bench_scene(n).with_updates(v.scene) if v.scene else bench_scene(n)
+    text = deck_text(scene, steps)
+    for cmd, line in v.commands:
+        text = set_command(text, cmd, line)
+    if v.drop:
+        text = "\n".join(ln for ln in text.splitlines() if not re.search(v.drop, ln)) + "\n"
+    return text
+
+
 def bench_tuning(workdir: Path, sizes: Sequence[int] = (400, 25_000), *, v_rms: float, repeats: int = 5,
-                 disk_steps: float = 1e7, min_steps: int = 500,
-                 variants: Sequence[Variant] | None = None) -> dict[str, Any]:
-    """Each variant against the production deck, side by side: ratio after/before of the
-    CPU cost per disk-step (wall clock for the parallel variants)."""
+                 disk_steps: float = 1e7, min_steps: int = 500, segment_disk_steps: float = 2e6,
+                 rounds: int = 8, large_rounds: int = 4, variants: Sequence[Variant] | None = None,
+                 ) -> dict[str, Any]:
+    """Each variant against the production deck: ratio after/before of the CPU cost per
+    disk-step (wall clock for the parallel variants), median over repetitions.
+
+    Settings that may change between runs (neighbour, sorting, thermo and sampling
+    periods, the guards) take turns with the base deck inside one process
+    (:func:`run_alternating`: ``rounds`` segments each, ``large_rounds`` above 10^4
+    disks); the others (walls, drive, atom order, threads, ranks) run as separate
+    processes, interleaved ``repeats`` times, against a base process of their own."""
     res = _start("tuning")
     rows = []
     for n in sizes:
         root = workdir / "tuning" / f"N{n}"
         data = write_state(bench_scene(n), root / "data.lmp", v_rms)
         shuffled = write_state(bench_scene(n), root / "data-shuffled.lmp", v_rms, shuffle=True)
-        steps = _steps(disk_steps, n, min_steps)
         chosen = [v for v in (variants or tuning_variants())
-                  if n >= v.min_n and (v.max_n is None or n <= v.max_n)]
-        if not any(v.group == "base" for v in chosen):
-            chosen.insert(0, Variant("base", "as rendered"))
-        cases = []
-        for i, v in enumerate(chosen):
-            scene = bench_scene(n).with_updates(v.scene) if v.scene else bench_scene(n)
-            text = deck_text(scene, steps)
-            for cmd, line in v.commands:
-                text = set_command(text, cmd, line)
-            if v.drop:
-                text = "\n".join(ln for ln in text.splitlines() if not re.search(v.drop, ln)) + "\n"
-            cases.append(make_case(root, f"v{i:02d}", text, shuffled if v.shuffled else data,
-                                   np_ranks=v.np_ranks, threads=v.threads, args=v.args))
-        times = interleave(cases, repeats)
-        base = times[cases[next(i for i, v in enumerate(chosen) if v.group == "base")].name]
-        for v, c in zip(chosen, cases, strict=True):
-            ts = times[c.name]
+                  if n >= v.min_n and (v.max_n is None or n <= v.max_n) and v.group != "base"]
+        base = Variant("base", "as rendered")
+        together = [base, *(v for v in chosen if _alternates(v))]
+        apart = [base, *(v for v in chosen if not _alternates(v))]
+        results: list[tuple[Variant, str, int, list[Timing], list[Timing]]] = []
+        if len(together) > 1:
+            # every thermo and averaging period must divide a segment
+            period = math.lcm(*(int(v.scene.get("run.thermo_every", 100)) for v in together))
+            seg = period * max(1, math.ceil(segment_disk_steps / n / period))
+            decks = {v.name: _variant_text(v, n, seg) for v in together}
+            times = run_alternating(root / "alternating", decks, data, segment_steps=seg,
+                                    rounds=rounds if n <= 10_000 else large_rounds)
+            results += [(v, "one process", seg, times[v.name], times[base.name]) for v in together]
+        if len(apart) > 1:
+            steps = _steps(disk_steps, n, min_steps)
+            cases = [make_case(root, f"p{i:02d}", _variant_text(v, n, steps), shuffled if v.shuffled else data,
+                               np_ranks=v.np_ranks, threads=v.threads, args=v.args) for i, v in enumerate(apart)]
+            ptimes = interleave(cases, repeats)
+            results += [(v, "processes", steps, ptimes[c.name], ptimes[cases[0].name])
+                        for v, c in zip(apart, cases, strict=True)]
+        for v, mode, steps, ts, ref in results:
             metric = "wall_ns" if v.parallel else "cpu_ns"
+            ratios = paired_ratios(ts, ref, metric)
             rows.append({
-                "N": n, "group": v.group, "variant": v.name, "steps": steps,
+                "N": n, "group": v.group, "variant": v.name, "mode": mode, "steps": steps, "samples": len(ts),
                 "cpu_ns": median(t.cpu_ns for t in ts), "wall_ns": median(t.wall_ns for t in ts),
-                "metric": metric, "ratio": paired_ratio(ts, base, metric),
-                "ratio_range": spread(paired_ratios(ts, base, metric)),
+                "metric": metric, "ratio": median(ratios), "ratio_range": spread(ratios),
                 "neigh_builds": median(t.neigh_builds for t in ts),
                 "dangerous_builds": max(t.dangerous_builds for t in ts),
                 "sections": {k: median(t.sections.get(k, math.nan) / t.loop_s for t in ts)
@@ -890,12 +1040,12 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "tuning": {},
     },
     "quick": {
-        "drivers": {"sizes": (400,), "repeats": 1, "disk_steps": 1e6, "kernel_disk_steps": 1e6},
+        "drivers": {"sizes": (400,), "repeats": 1, "disk_steps": 1e6, "kernel_disk_steps": 1e6, "alt_rounds": 2},
         "scaling": {"sizes": (1_000, 10_000), "repeats": 1, "disk_steps": 2e6, "min_steps": 100},
         "mpi": {"sizes": (10_000,), "repeats": 1, "disk_steps": 2e6},
         "sweep": {"repeats": 1, "n_gamma": 2, "t_equil": 0.3, "t_measure": 0.3, "overhead_repeats": 2},
         "rsa": {"sizes": (10_000,), "repeats": 1},
-        "tuning": {"sizes": (400,), "repeats": 1, "disk_steps": 1e6},
+        "tuning": {"sizes": (400,), "repeats": 1, "disk_steps": 1e6, "segment_disk_steps": 4e5, "rounds": 2},
     },
 }
 LARGE: dict[str, dict[str, Any]] = {
@@ -1011,7 +1161,8 @@ def format_result(res: dict[str, Any]) -> str:
         out.append(f"(target: 10^5 disks under {TARGETS['rsa_1e5_s']:g} s)")
     elif name == "tuning":
         flat = [{**r, **{f"{k}%": 100 * v for k, v in r["sections"].items()}} for r in rows]
-        out.append(table(flat, ["N", "group", "variant", "steps", "cpu_ns", "wall_ns", "metric", "ratio",
+        out.append(table(flat, ["N", "group", "variant", "mode", "steps", "samples", "cpu_ns", "wall_ns", "metric",
+                                "ratio",
                                 "ratio_range", "neigh_builds", "dangerous_builds", "Pair%", "Neigh%", "Modify%",
                                 "Output%"]))
     return "\n".join(out) + "\n"

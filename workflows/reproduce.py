@@ -27,6 +27,7 @@ import pandas as pd
 
 from selfprop.deck import provenance
 from selfprop.run import write_json
+from selfprop.scene import DEFAULT_DT_FRACTION
 from selfprop.workflows.phase import (
     VORTEX_THRESHOLD,
     add_phases,
@@ -70,7 +71,7 @@ class Plan:
         return {
             "mode": self.mode,
             "Y": self.Y,
-            "dt": "tc/50 (tc = pi/sqrt(2Y))",
+            "dt": f"tc/{DEFAULT_DT_FRACTION:g} (tc = pi/sqrt(2Y))",
             "t_equil": b["run"]["t_equil"],
             "t_measure": b["run"]["t_measure"],
             "gamma_grid": self.gammas,

@@ -44,6 +44,7 @@ from selfprop import __version__
 from selfprop.deck import DATA_NAME, DECK_NAME, LOG_NAME, SCENE_JSON, provenance, render_deck
 from selfprop.engine import parse_log, run_inprocess, run_lmp
 from selfprop.errors import RunError, SceneError, read_input
+from selfprop.guards import preflight, raise_if_tripped
 from selfprop.initial import make_state, write_data_file
 from selfprop.mapping import to_lammps
 from selfprop.run import FAILED, SUMMARY, summarize, write_json, write_tables, write_text
@@ -224,6 +225,8 @@ def build_chains(spec: SweepSpec, root: Path, np_ranks: int = 1) -> list[Chain]:
                 raise SceneError(exc.key, exc.value, f"(grid point {point}, {spec.key} = {value}) "
                                  + str(exc).split(": ", 1)[1].split("; ")[0], str(exc).rsplit("; ", 1)[-1]) from None
             steps.append(Step(i, direction, value, scene, f"{cid}-{i:03d}"))
+        # the first step starts from the initial state: check it as selfprop run would
+        preflight(steps[0].scene)
         chains.append(Chain(cid, point, steps, root / "chains" / cid, np_ranks))
     return chains
 
@@ -264,6 +267,7 @@ def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: 
             write_tables(parse_log(d / LOG_NAME), d)
         except RunError:
             pass
+        raise_if_tripped(exc, d)
         raise
     wall = time.perf_counter() - t0
     write_tables(df, d)

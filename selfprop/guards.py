@@ -16,8 +16,9 @@ through ``fix halt ... error hard``, every ``run.sample_every`` steps, when
 LAMMPS's own checks ("Lost atoms", "Non-numeric atom coords") catch the same failures
 at thermo output or reneighbouring. :func:`tripped` turns any of these messages into a
 :class:`GuardTripped` error naming the cause, the step and the run directory;
-:func:`run_guarded` runs a scene with that translation (outputs are kept: the log, the
-thermo tables written so far and the FAILED marker of :func:`selfprop.run.run_scene`).
+:func:`selfprop.run.run_scene` and the sweeps run :func:`preflight` first and raise the
+translation (outputs are kept: the log, the thermo tables written so far and the FAILED
+marker).
 """
 
 from __future__ import annotations
@@ -59,15 +60,17 @@ class GuardTripped(RunError):
     """A stability guard stopped the run; cause, step and directory are attributes too."""
 
     def __init__(self, cause: str, step: int | None, value: float | None, run_dir: Path | None,
-                 detail: str) -> None:
+                 detail: str, lammps_message: str = "") -> None:
         self.cause = cause
         self.step = step
         self.value = value
+        self.lammps_message = lammps_message
         where = f"at step {step}" if step is not None else "(step unknown)"
         kept = _kept_outputs(run_dir)
+        said = f"; LAMMPS said: {lammps_message}" if lammps_message else ""
         super().__init__(
             f"stability guard tripped {where}: {cause} ({detail}); {_FIXES[cause]}; "
-            f"outputs kept: {kept}",
+            f"outputs kept: {kept}{said}",
             run_dir,
         )
 
@@ -127,6 +130,8 @@ def _num(text: str) -> str:
 def tripped(error: BaseException | str, run_dir: str | Path | None = None) -> GuardTripped | None:
     """The guard that stopped a run, read from its LAMMPS error message; None if no guard did."""
     text = str(error)
+    m_err = re.search(r"ERROR[^\n]*?(?= \(run directory: |$)", text)
+    said = m_err.group(0).strip() if m_err else ""
     d = Path(run_dir) if run_dir is not None else getattr(error, "run_dir", None)
     d = Path(d) if d is not None else None
     m = _HALT.search(text)
@@ -143,17 +148,17 @@ def tripped(error: BaseException | str, run_dir: str | Path | None = None) -> Gu
             detail = "E = kinetic + elastic is NaN or infinite"
         else:
             detail = f"{_num(m.group(3))} of {_n_disks(d)} disks left in the box"
-        return GuardTripped(cause, step, value, d, detail)
+        return GuardTripped(cause, step, value, d, detail, said)
     m = _LOST.search(text)
     if m:
         last = _last_thermo_step(d)
         return GuardTripped("disk left the box", last, float(m.group(2)), d,
                             f"{int(m.group(1)) - int(m.group(2))} of {m.group(1)} disks lost, "
-                            f"detected at thermo output after step {last}")
+                            f"detected at thermo output after step {last}", said)
     if _NONNUMERIC.search(text):
         last = _last_thermo_step(d)
         return GuardTripped("non-finite energy", last, None, d,
-                            f"LAMMPS found non-numeric coordinates after step {last}")
+                            f"LAMMPS found non-numeric coordinates after step {last}", said)
     return None
 
 
@@ -164,37 +169,16 @@ def raise_if_tripped(error: BaseException, run_dir: str | Path | None = None) ->
         raise g from error
 
 
-#: largest 2*gamma*dt for fix gear3. Its corrector (coefficients for second-order
-#: equations) is stable on a pure drag v' = -lambda v only for lambda*dt < 0.53 (measured,
-#: tests/test_gear3.py), and in a dense triangular packing the fastest dashpot mode decays
-#: about 4.4 times faster than a lone pair's 2*gamma: with gamma = 0.95 sqrt(2Y), C = 0.85,
-#: 2*gamma*dt = 0.12 runs, 0.15 and above blow the energy balance up. Verlet's bound, the
-#: scene's MAX_DAMPING_STEP = 0.5, is 4 times looser (explicit drag is stable to lambda*dt < 2).
-GEAR3_MAX_DAMPING_STEP = 0.12
-
-
 def preflight(scene: Scene) -> None:
-    """Checks beyond scene.validate: the gear3 damping bound, and the overlap a head-on
-    collision at the initial speed would reach.
+    """The check beyond scene.validate that needs the initial state: the overlap a
+    head-on collision at the initial speed would reach.
 
     A head-on collision at relative speed w reaches the overlap w/sqrt(2Y) (pairs) or
     w/sqrt(Y) (walls) when undamped; with the fastest initial disk at speed v0 the worst
     case is the larger of 2 v0/sqrt(2Y) and v0/sqrt(Y), i.e. v0/sqrt(Y)*sqrt(2).
     """
     from selfprop.initial import make_state
-    from selfprop.scene import resolve_dt
 
-    if scene.run.integrator == "gear3" and not scene.run.allow_large_dt:
-        dt = resolve_dt(scene)
-        g = max(scene.contact.gn, scene.contact.gs)
-        if 2.0 * g * dt > GEAR3_MAX_DAMPING_STEP:
-            raise SceneError(
-                "run.dt", scene.run.dt,
-                f"is {dt:.4g}, so 2*gamma*dt = {2 * g * dt:.3g} exceeds {GEAR3_MAX_DAMPING_STEP}, "
-                "the bound under which fix gear3 keeps the dashpots stable in dense packings",
-                f'use dt <= {GEAR3_MAX_DAMPING_STEP / (2 * g):.4g}, or integrator = "verlet" '
-                f"(stable up to 2*gamma*dt = 0.5)",
-            )
     state = make_state(scene)
     if len(state.velocities) == 0:
         return
@@ -211,18 +195,6 @@ def preflight(scene: Scene) -> None:
             f"above run.overlap_limit = {limit:g} R",
             f"raise Y to at least {y_needed:.3g} or lower the initial speed",
         )
-
-
-def run_guarded(scene: Scene, directory: str | Path, **kwargs: Any) -> dict[str, Any]:
-    """:func:`selfprop.run.run_scene` after :func:`preflight`, with guard trips as GuardTripped."""
-    from selfprop.run import run_scene
-
-    preflight(scene)
-    try:
-        return run_scene(scene, directory, **kwargs)
-    except RunError as exc:
-        raise_if_tripped(exc, directory)
-        raise
 
 
 @dataclass(frozen=True)
