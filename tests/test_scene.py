@@ -117,7 +117,8 @@ CASES: list[tuple[str, dict[str, Any], str, str, str, str]] = [
     ("overdamped gamma_n", with_(contact__gamma=None, contact__gamma_n=500.0, contact__gamma_s=1.0),
      "contact.gamma_n", "500.0", "critical damping", "allow_overdamped = true"),
     # time step
-    ("dt too large", with_(run__dt="tc/4"), "run.dt", "'tc/4'", f"above tc/{DT_MIN_FRACTION:g}", f'"tc/{DEFAULT_DT_FRACTION:g}"'),
+    ("dt too large", with_(run__dt="tc/4"), "run.dt", "'tc/4'", f"above tc/{DT_MIN_FRACTION:g}",
+     f'"tc/{DEFAULT_DT_FRACTION:g}"'),
     ("dt number too large", with_(run__dt=0.002), "run.dt", "0.002", "above tc/5 = 0.001405", "smaller dt"),
     ("dt zero", with_(run__dt=0.0), "run.dt", "0.0", "must be > 0", "positive"),
     ("dt garbage", with_(run__dt="fast"), "run.dt", "'fast'", "neither a number nor 'tc/K'", "tc/50"),
