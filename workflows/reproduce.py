@@ -55,7 +55,7 @@ def base_scene(**run: Any) -> dict[str, Any]:
         "disks": {"C": 0.45, "seed": 1},
         "contact": {"Y": Y_DEFAULT, "gamma": 1.0},
         "drive": {"a": 1.0},
-        "run": {"t_equil": 10.0, "t_measure": 10.0, "thermo_every": 100, **run},
+        "run": {"t_equil": 10.0, "t_measure": 20.0, "thermo_every": 100, **run},
     }
 
 
