@@ -151,8 +151,13 @@ def _style() -> Any:
     import matplotlib.pyplot as plt
 
     plt.rcParams.update({"font.size": 10, "axes.labelsize": 11, "legend.fontsize": 8.5, "figure.dpi": 120,
-                         "savefig.bbox": "tight", "axes.grid": True, "grid.alpha": 0.3})
+                         "savefig.bbox": "tight"})
     return plt
+
+
+def _grid(axes: Any) -> None:
+    for ax in np.ravel(axes):
+        ax.grid(True, alpha=0.3)
 
 
 def _save(fig: Any, out: Path, name: str) -> list[str]:
@@ -191,6 +196,7 @@ def fig1_energy(h: pd.DataFrame, out: Path) -> list[str]:
     axes[1].legend(loc="lower left")
     axes[0].set_title(r"(a) $E(\gamma)$, $L=15$, $C=0.45$, up and down", fontsize=10)
     axes[1].set_title(r"(b) $E/a$: the disordered branches collapse", fontsize=10)
+    _grid(axes)
     return _save(fig, out, "fig1")
 
 
@@ -212,6 +218,7 @@ def fig2_state(t: pd.DataFrame, fit: Any, out: Path) -> list[str]:
     ax.set_ylabel(r"$E_n = E\gamma/(N a)$")
     ax.set_title("State equation of the disordered phase", fontsize=10)
     ax.legend(fontsize=7.5, ncol=2)
+    _grid(ax)
     return _save(fig, out, "fig2")
 
 
@@ -243,6 +250,7 @@ def fig3_moment(h: pd.DataFrame, root: Path, out: Path, a: float = 5.0) -> list[
     axes[1].set_ylabel(r"$M(t)$")
     axes[1].set_title("(b) $M(t)$ at fixed $\\gamma$ (dotted: end of transient)", fontsize=10)
     axes[1].legend(fontsize=8)
+    _grid(axes)
     return _save(fig, out, "fig3")
 
 
@@ -296,6 +304,7 @@ def fig6_phase(trans: list[dict[str, Any]], out: Path) -> list[str]:
             ax.legend(fontsize=7.5, loc="upper left")
     axes[0][0].text(0.97, 0.03, "vortex: right of the lines", transform=axes[0][0].transAxes, ha="right",
                     fontsize=8, color="gray")
+    _grid(axes)
     return _save(fig, out, "fig6")
 
 
@@ -373,7 +382,7 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path) 
                 r = row.iloc[0]
                 report["figures"][fig] = fig_snapshot(
                     d / "dump.lammpstrj", out, fig,
-                    rf"N = 400, L = 25, a = 1, $\gamma$ = {gamma:g}: {label}, "
+                    rf"N = 400, L = 25, a = 1, $\gamma$ = {gamma:g}: {label} "
                     rf"($|\langle\Phi\rangle|$ = {abs(r['order']):.2f})")
         report["snapshots"] = snaps[["gamma", "order", "order_err", "E", "E_err", "phase"]].to_dict("records")
 
