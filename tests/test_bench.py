@@ -160,7 +160,7 @@ def test_sweep_throughput_and_overhead(tmp_path: Path) -> None:
     ov = res["overhead"]
     assert ov["steps"] == 200 and finite_positive(ov["loop_s"])
     assert math.isfinite(ov["overhead_fresh_frac"]) and math.isfinite(ov["overhead_continued_frac"])
-    assert set(ov["pieces_s"]) >= {"render_deck", "data_file", "instance_start", "process_start_lmp"}
+    assert set(ov["pieces_s"]) >= {"render_deck", "data_file", "instance_start", "process_start_lmp", "post_thermo_csv"}
     assert "per-run overhead" in bench.format_result(res)
 
 

@@ -14,7 +14,10 @@ How the numbers are taken, and why:
   (MPI ranks, OpenMP threads) use the wall clock, the only one that shows them;
 * the variants of one comparison run side by side, interleaved, their order rotated
   every repetition; a ratio is the median over repetitions of the ratio of the two
-  runs of one repetition (paired, so that a load change between repetitions cancels);
+  runs of one repetition (paired, so that a load change between repetitions cancels).
+  Variants that differ only in settings LAMMPS accepts between runs take turns inside
+  one process, a fraction of a second apart (:func:`run_alternating`); the others run
+  as separate processes;
 * the states are those the study simulates: C = 0.5 from a square lattice (C = 0.45
   from RSA for the sweep), with Maxwellian velocities at the rms speed of the steady
   gas (a = 1, gamma = 1, measured first by :func:`steady_speed`), so that neighbour
@@ -44,7 +47,7 @@ from selfprop.deck import LOG_NAME, provenance, render_deck
 from selfprop.engine import lmp_command, open_lammps, parse_log, run_env, run_inprocess
 from selfprop.initial import State, make_state, rsa_positions, write_data_file
 from selfprop.mapping import to_lammps
-from selfprop.run import python_drive_callback, run_scene, summarize, write_json, write_tables
+from selfprop.run import python_drive_callback, run_scene, summarize
 from selfprop.scene import Scene, scene_from_dict
 
 NAMES = ("drivers", "scaling", "mpi", "sweep", "rsa", "tuning")
@@ -756,11 +759,7 @@ def run_overhead(workdir: Path, *, n: int = 400, steps: int = 10_000, repeats: i
                        env=_binary_env(), check=True, capture_output=True)
 
     log_path = first / LOG_NAME
-
-    def post() -> None:
-        df = parse_log(log_path)
-        write_tables(df, probe)
-        write_json(probe / "summary.json", summarize(df, scene))
+    df = parse_log(log_path)
 
     pieces = {
         "render_deck": _timed(lambda: render_deck(scene, params), repeats),
@@ -772,7 +771,10 @@ def run_overhead(workdir: Path, *, n: int = 400, steps: int = 10_000, repeats: i
         "instance_start": _timed(instance, repeats),
         "lammps_setup_fresh": setup_only(False),
         "lammps_setup_restart": setup_only(True),
-        "post_parse_tables_summary": _timed(post, repeats),
+        "post_parse_log": _timed(lambda: parse_log(log_path), repeats),
+        "post_thermo_parquet": _timed(lambda: df.to_parquet(probe / "thermo.parquet", index=False), repeats),
+        "post_thermo_csv": _timed(lambda: df.to_csv(probe / "thermo.csv", index=False), repeats),
+        "post_summarize": _timed(lambda: summarize(df, scene), repeats),
         "process_start_lmp": _timed(process, repeats),
         "process_start_lmp_binary": _timed(binary, repeats),
     }
@@ -871,6 +873,9 @@ def bench_sweep(workdir: Path, *, workers: Sequence[int] = (1, 2), repeats: int 
             # two runs shared one core's worth of free CPU
             "loop_inflation": median(lp / l0 for lp, l0 in zip(loops[w], loops[w0], strict=True)),
         })
+        # what the speedup would be had the w runs not slowed each other down: an upper
+        # estimate for a machine with w free cores (shared caches still cost something)
+        rows[-1]["speedup_est_free_cores"] = rows[-1]["speedup"] * rows[-1]["loop_inflation"]
     res["rows"] = rows
     res["chain"] = {"gammas": spec.sequence(), "grid": spec.grid, "t_equil": t_equil, "t_measure": t_measure,
                     "N": scene_from_dict(spec.base).N}
@@ -1148,7 +1153,7 @@ def format_result(res: dict[str, Any]) -> str:
                    f"{len(res['chain']['gammas'])} steps each, t_equil = {res['chain']['t_equil']}, "
                    f"t_measure = {res['chain']['t_measure']}")
         out.append(table(rows, ["workers", "runs", "wall_s", "runs_per_min", "loop_s_total", "loop_inflation",
-                                "overhead_frac", "speedup"]))
+                                "overhead_frac", "speedup", "speedup_est_free_cores"]))
         out.append(f"(target: speedup >= {TARGETS['sweep_speedup']} with 2 workers)")
         ov = res["overhead"]
         out.append(f"per-run overhead, N = {ov['N']}, {ov['steps']} steps (loop {ov['loop_s']:.3f} s): fresh "

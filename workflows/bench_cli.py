@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shutil
 import sys
 import tempfile
@@ -34,8 +35,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         if not keep:
             shutil.rmtree(workdir, ignore_errors=True)
     m = out["machine"]
+    speed = f"; steady-gas rms speed {out['v_rms']:.3g}" if math.isfinite(out["v_rms"]) else ""
     print(f"machine: {m['nproc']} cores, load average {m['loadavg'][0]:.1f} -> {m['loadavg_end'][0]:.1f}, "
-          f"python {m['python']}, lammps {m['lammps']}; steady-gas rms speed {out['v_rms']:.3g}")
+          f"python {m['python']}, lammps {m['lammps']}{speed}")
     if keep:
         (workdir / "bench.json").write_text(json.dumps(out, indent=2, default=str) + "\n")
         (workdir / "bench.md").write_text("\n".join(texts))
@@ -51,7 +53,8 @@ def register(sub: Any) -> None:
     b.add_argument("--quick", action="store_true", help="tiny sizes, one repetition: a smoke run of about a minute")
     b.add_argument("--large", action="store_true",
                    help="add 10^6 disks to scaling and mpi (a few minutes more)")
-    b.add_argument("--repeats", type=int, default=None, help="interleaved repetitions of each comparison")
+    b.add_argument("--repeats", type=int, default=None,
+                   help="interleaved repetitions of each comparison run as separate processes")
     b.add_argument("-o", "--output", default=None,
                    help="keep the runs, bench.json and bench.md in DIR (default: a temporary directory, removed)")
     b.set_defaults(func=_cmd_bench)
