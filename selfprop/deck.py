@@ -45,12 +45,21 @@ def _g(x: Any) -> str:
 def environment(template_dirs: list[Path] | None = None) -> jinja2.Environment:
     """Jinja environment: user directories first, then the packaged templates, which are
     also reachable as ``selfprop/<name>`` so that a user ``deck.lmp.j2`` can
-    ``{% extends "selfprop/deck.lmp.j2" %}`` without extending itself."""
+    ``{% extends "selfprop/deck.lmp.j2" %}`` without extending itself.
+
+    One environment per list of directories: building it (and compiling the template)
+    took 20-35 ms of every sweep step (docs/benchmarks.md); Jinja's own cache still
+    notices an edited template file."""
+    return _environment(tuple(str(d) for d in template_dirs or []))
+
+
+@functools.cache
+def _environment(template_dirs: tuple[str, ...]) -> jinja2.Environment:
     import selfprop.templates
 
     packaged = jinja2.FileSystemLoader(str(Path(selfprop.templates.__file__).parent))
     loaders: list[jinja2.BaseLoader] = [
-        jinja2.FileSystemLoader([str(d) for d in template_dirs or []]),
+        jinja2.FileSystemLoader(list(template_dirs)),
         packaged,
         jinja2.PrefixLoader({"selfprop": packaged}),
     ]
