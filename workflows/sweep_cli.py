@@ -35,6 +35,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     report = reproduce("full" if args.full else "quick", out, force=args.force, workers=args.workers,
                        scheduler=args.scheduler)
     print(f"report: {out / 'report.md'}  (wall time {report['wall_time_s']:.0f} s)")
+    print("cost: " + ", ".join(f"{k} {v:.1f} s" for k, v in report["cost_breakdown_s"].items()))
     print(f"C0 = {report['C0']:.3f} +- {report['C0_err']:.3f}")
     for rec in report["gamma_c"]:
         print(f"gamma_c(L={rec['L']:g}, C={rec['C']:.3f}, a={rec['a']:g}, {rec['direction']}) = "
