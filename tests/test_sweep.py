@@ -94,12 +94,12 @@ def test_chain_continues_through_restarts_and_is_reused(tmp_path: Path) -> None:
 
 def test_a_failing_chain_is_reported_and_the_others_finish(tmp_path: Path) -> None:
     base = json.loads(json.dumps(BASE))
-    # an overlap limit no contact can respect: the guard halts LAMMPS in the first step
-    s = sweep_from_dict(spec(base=base, grid={"run.overlap_limit": [1e-6, 0.5]}))
+    # a drive so strong that overlaps pass 0.5 R within the first step: the guard halts LAMMPS
+    s = sweep_from_dict(spec(base=base, grid={"drive.a": [3000.0, 1.0]}))
     res = run_sweep(s, tmp_path, workers=1, progress=False)
     assert len(res.failures) == 1
     f = res.failures[0]
-    assert f.point == {"run.overlap_limit": 1e-6}
+    assert f.point == {"drive.a": 3000.0}
     assert "halt" in (f.failure or "").lower() and f.failed_dir and Path(f.failed_dir).exists()
     assert (Path(f.failed_dir) / "FAILED").exists()
     assert len(res.table) == 3
@@ -198,3 +198,23 @@ def test_sweep_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["sweep", str(bad), "-o", str(tmp_path / "out2")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "drive.speed" in err[0] and "valid [drive] keys" in err[0]
+
+
+def test_transition_fits_a_logistic_over_the_leg() -> None:
+    """A leg sampled from a logistic curve with noise: gamma_c (threshold crossing of the
+    fit) comes back within its error, and a leg with an intermittent step (the vortex
+    breaking up once) gets a larger error than a clean one."""
+    g = list(np.arange(1.0, 11.5, 1.0))
+    true = 0.05 + 0.6 / (1 + np.exp(-(np.array(g) - 5.3) / 0.6))
+    # threshold crossing of the true curve
+    gc_true = 5.3 + 0.6 * math.log((0.25 - 0.05) / (0.65 - 0.25))
+    rng = np.random.default_rng(1)
+    clean = true + rng.normal(0, 0.01, len(g))
+    t = _chain(g, list(clean), list(clean[-2::-1]))
+    up = transition(t, "up")
+    assert up is not None and up.method == "sigmoid"
+    assert abs(up.gamma_c - gc_true) < 3 * up.gamma_c_err
+    noisy = clean.copy()
+    noisy[7] = 0.06  # gamma = 8: the vortex broke up during that step
+    up_noisy = transition(_chain(g, list(noisy), list(clean[-2::-1])), "up")
+    assert up_noisy is not None and up_noisy.gamma_c_err > up.gamma_c_err

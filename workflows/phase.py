@@ -55,6 +55,8 @@ class Transition:
     gamma_c_err: float
     bracket: tuple[float, float]
     found: bool  # False: no change of phase inside the swept range (gamma_c is a bound)
+    method: str = "crossing"  # "sigmoid" (fit over the leg) or "crossing" (bracketing steps)
+    gamma_c_first: float = math.nan  # where |<order>| first crosses the threshold along the leg
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -63,11 +65,16 @@ class Transition:
 def transition(steps: pd.DataFrame, direction: str, threshold: float = VORTEX_THRESHOLD) -> Transition | None:
     """gamma_c along one direction of one chain.
 
-    Up: the first gamma (raising) at which the vortex phase appears; down: the first
-    gamma (lowering) at which it has gone. gamma_c is where |<order>| crosses the
-    threshold, interpolated linearly between the bracketing steps; its error combines
-    the bracket width (uniform: width/sqrt(12)) with the statistical errors of the two
-    bracketing orders propagated through the interpolation.
+    Up: raising gamma, the vortex appears; down: lowering it, the vortex goes. Near
+    gamma_c a small system is intermittent (the vortex forms, breaks up, forms again), so
+    where |<order>| first crosses the threshold is itself a random variable whose spread
+    the bracketing steps do not show. gamma_c is therefore taken from a fit of a logistic
+    curve lo + (hi - lo) / (1 + exp(-(gamma - g_m) / w)) to |<order>| over the whole leg
+    (weights 1/err^2, covariance scaled by chi2/dof, so the scatter of intermittent steps
+    widens the error): gamma_c is where the fitted curve crosses the threshold, its error
+    the propagated fit error combined with the step width / sqrt(12). Where the fit fails
+    or does not cross, gamma_c falls back to the linear interpolation between the two
+    steps that bracket the first crossing (``method = "crossing"``).
     """
     s = steps[steps["direction"] == direction].sort_values("gamma", ascending=direction == "up")
     if direction == "down":
@@ -104,7 +111,69 @@ def transition(steps: pd.DataFrame, direction: str, threshold: float = VORTEX_TH
     else:
         stat = width / 2
     err = math.hypot(width / math.sqrt(12.0), min(stat, width / 2))
-    return Transition(**meta, gamma_c=float(gc), gamma_c_err=float(err), bracket=(float(g0), float(g1)), found=True)
+    bracket = (float(g0), float(g1))
+    fit = _sigmoid_crossing(g, o, oe, threshold)
+    if fit is not None:
+        gfit, efit = fit
+        step = float(np.median(np.abs(np.diff(np.sort(g)))))
+        return Transition(**meta, gamma_c=gfit, gamma_c_err=math.hypot(efit, step / math.sqrt(12.0)),
+                          bracket=bracket, found=True, method="sigmoid", gamma_c_first=float(gc))
+    return Transition(**meta, gamma_c=float(gc), gamma_c_err=float(err), bracket=bracket, found=True,
+                      gamma_c_first=float(gc))
+
+
+def _logistic(x: np.ndarray, lo: float, hi: float, gm: float, w: float) -> np.ndarray:
+    return lo + (hi - lo) / (1.0 + np.exp(-(x - gm) / w))
+
+
+def _sigmoid_crossing(g: np.ndarray, o: np.ndarray, oe: np.ndarray, threshold: float) -> tuple[float, float] | None:
+    """Where a logistic fit of |<order>|(gamma) crosses the threshold, and its error."""
+    import warnings
+
+    from scipy.optimize import OptimizeWarning, curve_fit
+
+    if len(g) < 5:
+        return None
+    order = np.argsort(g)
+    x, y = g[order], o[order]
+    # a step's error bar is floored at 0.02: |<order>| of a gas is not known better than that
+    sig = np.maximum(oe[order], 0.02)
+    span = float(x[-1] - x[0])
+    p0 = [float(min(y.min(), threshold * 0.5)), float(max(y.max(), threshold * 1.5)),
+          float(x[np.argmin(np.abs(y - threshold))]), span / 10]
+    bounds = ([0.0, threshold, float(x[0]), span / 200], [threshold, 1.0, float(x[-1]), span])
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", OptimizeWarning)
+            popt, pcov = curve_fit(_logistic, x, y, p0=p0, sigma=sig, absolute_sigma=False, bounds=bounds,
+                                   maxfev=20000)
+    except (RuntimeError, ValueError):
+        return None
+    lo, hi = float(popt[0]), float(popt[1])
+    if not (lo < threshold < hi) or not np.all(np.isfinite(pcov)):
+        return None
+
+    def crossing(p: np.ndarray) -> float:
+        return float(p[2] + p[3] * math.log((threshold - p[0]) / (p[1] - threshold)))
+
+    gc = crossing(popt)
+    if not x[0] <= gc <= x[-1]:
+        return None
+    # delta method with a numerical gradient
+    grad = np.zeros(4)
+    for k in range(4):
+        h = 1e-6 * max(abs(popt[k]), 1e-3)
+        up, dn = popt.copy(), popt.copy()
+        up[k] += h
+        dn[k] -= h
+        try:
+            grad[k] = (crossing(up) - crossing(dn)) / (2 * h)
+        except ValueError:
+            return None
+    var = float(grad @ pcov @ grad)
+    if not math.isfinite(var) or var < 0:
+        return None
+    return gc, math.sqrt(var)
 
 
 def transitions(table: pd.DataFrame, threshold: float = VORTEX_THRESHOLD) -> list[Transition]:
@@ -131,6 +200,8 @@ class StateEquation:
     C0_err: float
     n_runs: int
     chi2_dof: float
+    C0_stat: float = math.nan  # bootstrap over runs
+    C0_sys: float = math.nan  # jackknife over packing fractions (the fitted range)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -148,8 +219,8 @@ def _wfit(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 def state_equation(table: pd.DataFrame, n_boot: int = 2000, seed: int = 12345) -> StateEquation:
-    """Weighted straight-line fit of En against 1/C over the disordered runs, with a
-    bootstrap over runs for C0 (resampling runs keeps their correlations honest)."""
+    """Weighted straight-line fit of En against 1/C over the disordered runs. C0's error
+    combines a bootstrap over runs with a jackknife over the packing fractions."""
     t = table[(table["phase"] == "disordered") & (table["a"] > 0)]
     t = t[np.isfinite(t["En"]) & np.isfinite(t["En_err"])]
     if len(t) < 3 or t["C"].nunique() < 2:
@@ -172,8 +243,22 @@ def state_equation(table: pd.DataFrame, n_boot: int = 2000, seed: int = 12345) -
         if c[1] != 0:
             boots.append(-c[0] / c[1])
     C0 = -A / B if B != 0 else math.nan
-    C0_err = float(np.std(boots, ddof=1)) if len(boots) > 10 else math.nan
-    return StateEquation(A, math.sqrt(cov[0, 0]), B, math.sqrt(cov[1, 1]), -B / A, C0, C0_err, len(t), chi2)
+    C0_stat = float(np.std(boots, ddof=1)) if len(boots) > 10 else math.nan
+    # the line is an approximation (chi2/dof >> 1): dropping one packing fraction at a
+    # time (jackknife over C) measures how much C0 depends on the range fitted
+    cs = np.unique(x)
+    jack = []
+    if cs.size >= 3:
+        for c in cs:
+            keep = x != c
+            cj, _, _ = _wfit(x[keep], y[keep], w[keep])
+            if cj[1] != 0:
+                jack.append(-cj[0] / cj[1])
+    n = len(jack)
+    C0_sys = float(math.sqrt((n - 1) / n * np.sum((np.array(jack) - np.mean(jack)) ** 2))) if n >= 3 else 0.0
+    C0_err = math.hypot(C0_stat, C0_sys)
+    return StateEquation(A, math.sqrt(cov[0, 0]), B, math.sqrt(cov[1, 1]), -B / A, C0, C0_err, len(t), chi2,
+                         C0_stat, C0_sys)
 
 
 def loglog_slope(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:

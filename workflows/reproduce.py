@@ -338,6 +338,11 @@ def reproduce(mode: str, out: str | Path, *, force: bool = False, workers: int |
             tables[name] = add_phases(res.table)
     report = analyse(plan, tables, runs, out)
     report["failures"] = failures
+    report["reused_steps"] = int(sum(results[c.identity].reused for c in unique))
+    # a chain shared by two sweeps is one set of runs
+    report["n_runs"] = int(sum(len(c.steps) for c in unique))
+    report["runs_wall_time_s"] = float(sum(s.get("wall_time_s", 0.0) for c in unique
+                                           for s in results[c.identity].summaries))
     report["versions"] = provenance()
     report["physics_version"] = physics_version()
     t_total = time.perf_counter() - t0
@@ -414,6 +419,8 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path) 
             sens.append(rec)
     report["stiffness_sensitivity"] = sens
     report["n_runs"] = int(sum(len(t) for t in tables.values()))
+    # LAMMPS time of every run, whether it ran now or was reused from an earlier call
+    report["runs_wall_time_s"] = float(sum(t["wall_time_s"].sum() for t in tables.values()))
     return report
 
 
@@ -424,8 +431,9 @@ def report_markdown(r: dict[str, Any]) -> str:
         f"# Reproduction report ({p['mode']})",
         "",
         "Limon Duparcmeur, Herrmann & Troadec, J. Phys. I France 5, 1119 (1995), reproduced with selfprop "
-        f"{r['versions']['selfprop']} on LAMMPS {r['versions']['lammps']}. Wall time: {r['wall_time_s']:.0f} s "
-        f"for {r['n_runs']} runs.",
+        f"{r['versions']['selfprop']} on LAMMPS {r['versions']['lammps']}. Wall time of this call: "
+        f"{r['wall_time_s']:.0f} s; the {r['n_runs']} runs took {r['runs_wall_time_s']:.0f} s of LAMMPS time in all "
+        f"({r['reused_steps']} of them reused from earlier calls).",
         "",
         f"Protocol: Y = {p['Y']:g}, dt = {p['dt']}, each gamma step {p['t_equil']:g} time units of transient "
         f"then {p['t_measure']:g} of measurement, continuing from the previous step's state; gamma grid "
@@ -455,7 +463,8 @@ def report_markdown(r: dict[str, Any]) -> str:
         "",
         f"Fit over {se['n_runs']} runs: slope A = {_f(se['slope'])} ± {_f(se['slope_err'])}, intercept "
         f"{_f(se['intercept'])} ± {_f(se['intercept_err'])}, k = {_f(se['k'])}, "
-        f"**C0 = {_f(r['C0'])} ± {_f(r['C0_err'])}** (bootstrap over runs), chi2/dof = {_f(se['chi2_dof'], 2)}.",
+        f"**C0 = {_f(r['C0'])} ± {_f(r['C0_err'])}** (bootstrap over runs {_f(se['C0_stat'])} and jackknife over "
+        f"the packing fractions {_f(se['C0_sys'])}, in quadrature), chi2/dof = {_f(se['chi2_dof'], 2)}.",
         "",
         "## Figure 3: kinetic momentum",
         "![fig3](fig3.png)",
@@ -481,13 +490,18 @@ def report_markdown(r: dict[str, Any]) -> str:
         "gamma_c separates the gas (small gamma) from the vortex (large gamma); larger boxes turn into a vortex "
         "at smaller dissipation, and the down-sweep loses the vortex at a lower gamma than the up-sweep creates it.",
         "",
-        "| L | C | a | direction | gamma_c | ± | bracket |",
-        "|---|---|---|---|---|---|---|",
+        "gamma_c is where a logistic fit of |<order>| over the leg crosses the threshold (method sigmoid), "
+        "or the interpolated first crossing where the fit fails (crossing); 'first' is where the leg first "
+        "crossed it.",
+        "",
+        "| L | C | a | direction | gamma_c | ± | method | first | bracket |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for t in sorted(r["gamma_c"], key=lambda t: (t["a"], t["L"], t["C"], t["direction"] != "up")):
         gc = _f(t["gamma_c"], 2) if t["found"] else f"> {t['gamma_c']:g}" if t["direction"] == "up" else "n/a"
         lines.append(f"| {t['L']:g} | {t['C']:.3f} | {t['a']:g} | {t['direction']} | {gc} | "
-                     f"{_f(t['gamma_c_err'], 2)} | {t['bracket'][0]:g}–{t['bracket'][1]:g} |")
+                     f"{_f(t['gamma_c_err'], 2)} | {t.get('method', '')} | {_f(t.get('gamma_c_first'), 2)} | "
+                     f"{t['bracket'][0]:g}–{t['bracket'][1]:g} |")
     lines += ["", "Scaling law gamma_c = K L^alpha C^beta a^delta (weighted fit in logs):", ""]
     for direction, law in r["scaling_law"].items():
         if law is None:
