@@ -171,7 +171,9 @@ def _sigmoid_crossing(g: np.ndarray, o: np.ndarray, oe: np.ndarray, threshold: f
         except ValueError:
             return None
     var = float(grad @ pcov @ grad)
-    if not math.isfinite(var) or var < 0:
+    # a fit that cannot place gamma_c within a quarter of the leg says nothing the
+    # bracketing steps do not
+    if not math.isfinite(var) or var < 0 or math.sqrt(var) > span / 4:
         return None
     return gc, math.sqrt(var)
 

@@ -174,7 +174,7 @@ def _save(fig: Any, out: Path, name: str) -> list[str]:
 
 def fig1_energy(h: pd.DataFrame, out: Path) -> list[str]:
     plt = _style()
-    fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.8))
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.8), constrained_layout=True)
     colors = plt.cm.viridis(np.linspace(0.0, 0.85, h["a"].nunique()))
     for col, (a, g) in zip(colors, h.groupby("a"), strict=True):
         for direction, marker, fill in (("up", "o", col), ("down", "s", "none")):
@@ -192,7 +192,7 @@ def fig1_energy(h: pd.DataFrame, out: Path) -> list[str]:
     axes[1].plot(gg, ref * gg**-1.0, "k--", lw=1, label=r"$\propto\gamma^{-1}$")
     axes[0].set_ylabel(r"energy $E$")
     axes[1].set_ylabel(r"$E/a$")
-    axes[0].legend(ncol=1, loc="lower left")
+    axes[0].legend(ncol=2, loc="upper right", fontsize=7.5)
     axes[1].legend(loc="lower left")
     axes[0].set_title(r"(a) $E(\gamma)$, $L=15$, $C=0.45$, up and down", fontsize=10)
     axes[1].set_title(r"(b) $E/a$: the disordered branches collapse", fontsize=10)
@@ -224,7 +224,7 @@ def fig2_state(t: pd.DataFrame, fit: Any, out: Path) -> list[str]:
 
 def fig3_moment(h: pd.DataFrame, root: Path, out: Path, a: float = 5.0) -> list[str]:
     plt = _style()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
     g = h[np.isclose(h["a"], a)]
     for direction, marker, fill in (("up", "o", "C0"), ("down", "s", "none")):
         s = g[g["direction"] == direction].sort_values("gamma")
