@@ -154,17 +154,16 @@ def _lammps_version() -> str:
 
 
 def provenance() -> dict[str, str]:
-    from importlib import metadata
+    """Versions of everything a run depends on (a copy: callers may extend it)."""
+    return dict(_provenance())
 
-    def version(dist: str) -> str:
-        try:
-            return metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            return "not installed"
 
+@functools.cache
+def _provenance() -> dict[str, str]:
+    # looked up once per process: a sweep step paid 1.5 ms for it (docs/benchmarks.md)
     return {
         "selfprop": __version__,
-        "lammps": version("lammps"),
+        "lammps": _lammps_version(),
         "plugin": _plugin_identity(),
         "python": sys.version.split()[0],
         "platform": platform.platform(),

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ctypes
 import fcntl
+import functools
 import hashlib
 import itertools
 import json
@@ -54,6 +55,7 @@ RESTART_NAME = "restart.end"
 DIRECTIONS = ("up", "down", "up_down")
 
 
+@functools.cache
 def physics_version() -> str:
     """Hash of everything that changes what a run computes: templates, plugin sources,
     the mapping and the initial states. Part of every chain's identity."""
