@@ -18,7 +18,7 @@
    Velocity-dependent forces (dashpots, drive) are evaluated with the
    predicted velocity, which keeps the method third order for them, but these
    coefficients make the corrector unstable on a drag v' = -lambda v beyond
-   lambda*dt ~ 0.54 (velocity-Verlet: 2); see workflows/guards.py.
+   lambda*dt ~ 0.54 (velocity-Verlet: 2); see GEAR3_MAX_DAMPING_STEP in selfprop/scene.py.
 ------------------------------------------------------------------------- */
 
 #include "fix_gear3.h"

@@ -21,6 +21,7 @@ from typing import Any
 import jinja2
 
 from selfprop import __version__
+from selfprop.errors import SceneError
 from selfprop.initial import make_state, write_data_file
 from selfprop.mapping import LammpsParams, to_lammps
 from selfprop.scene import Scene
@@ -179,9 +180,15 @@ def write_deck(
     if not os.access(d, os.W_OK):
         raise PermissionError(f"output directory {d} is not writable: choose another with -o")
     params = to_lammps(scene)
+    # render first: a broken user template must fail before anything is written
+    try:
+        text = render_deck(scene, params, template_dirs=template_dirs)
+    except jinja2.TemplateError as exc:
+        where = ", ".join(str(t) for t in template_dirs or []) or "the packaged templates"
+        raise SceneError("--templates", where, f"template error: {exc}",
+                         "fix the template (a block name, a variable, the Jinja syntax)") from None
     state = make_state(scene)
     write_data_file(d / DATA_NAME, state, params, f"selfprop scene {scene.name} ({scene.identity()})")
-    text = render_deck(scene, params, template_dirs=template_dirs)
     _atomic_write(d / DECK_NAME, text)
     info = {
         "scene": scene.to_dict(),

@@ -9,6 +9,13 @@ from typing import Any
 NEEDED_PACKAGES = ("GRANULAR", "BROWNIAN", "PLUGIN")
 
 
+def _version(dist: str) -> str:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return "not installed"
+
+
 def info() -> dict[str, Any]:
     from selfprop import __version__
     from selfprop.engine import open_lammps
@@ -28,7 +35,7 @@ def info() -> dict[str, Any]:
     return {
         "selfprop": __version__,
         "lammps": f"{version} (wheel {metadata.version('lammps')})",
-        "mpich": metadata.version("mpich"),
+        "mpich": _version("mpich"),
         "packages": {p: ("yes" if p in installed else "MISSING") for p in NEEDED_PACKAGES},
         "plugin": str(plugin_path()),
         "styles": {k: ("loaded" if v else "NOT LOADED") for k, v in styles.items()},

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from selfprop.analysis.stats import mean_with_error, mser_truncation
+from selfprop.analysis.stats import mean_with_error
 from selfprop.deck import DECK_NAME, DUMP_NAME, LOG_NAME, SCENE_JSON, Deck, write_deck
 from selfprop.engine import parse_log, parse_log_text, restart_step, run_inprocess, run_lmp
 from selfprop.errors import RunError, SceneError, read_input
@@ -72,13 +72,13 @@ OBSERVABLES = {
 
 
 def steady_state(df: pd.DataFrame, t_equil: float) -> pd.DataFrame:
-    """Rows of the measurement window: after t_equil, and after any longer transient
-    that MSER-5 finds in E (the documented rule; see analysis/stats.py)."""
-    window = df[df["time"] >= t_equil - 1e-9]
-    if len(window) < 8:
-        return window
-    cut = mser_truncation(window["E"].to_numpy())
-    return window.iloc[cut:]
+    """Rows of the measurement window: the transient rule of analysis/steady.py (after
+    t_equil, and after the later MSER-5 cut of E and of the order parameter), the one
+    rule that ``selfprop analyze`` applies too."""
+    from selfprop.analysis.steady import measurement_start
+
+    series = {k: df[k].to_numpy() for k in ("E", "order") if k in df}
+    return df.iloc[measurement_start(df["time"].to_numpy(), series, t_equil):]
 
 
 def summarize(df: pd.DataFrame, scene: Scene) -> dict[str, Any]:

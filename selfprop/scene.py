@@ -44,7 +44,7 @@ DEFAULT_DT_FRACTION = 20.0
 #: the fastest dashpot decay rate (2*gamma for a pair) must be resolved: 2*gamma*dt <= this
 MAX_DAMPING_STEP = 0.5
 #: the same bound for fix gear3. Its corrector (coefficients for second-order equations)
-#: is stable on a pure drag v' = -lambda v only for lambda*dt < 0.53 (tests/test_gear3.py),
+#: is stable on a pure drag v' = -lambda v only for lambda*dt < 6/11 = 0.545 (tests/test_gear3.py),
 #: and in a dense triangular packing the fastest dashpot mode decays about 4.4 times faster
 #: than a lone pair's 2*gamma: with gamma = 0.95 sqrt(2Y), C = 0.85, 2*gamma*dt = 0.12 runs,
 #: 0.15 and above blow the energy balance up. Verlet's explicit drag is stable to lambda*dt < 2.
@@ -257,8 +257,14 @@ def scene_from_dict(data: dict[str, Any]) -> Scene:
         parts[section] = cls(**raw)
     # gamma_n/gamma_s given without gamma: gamma is not used
     c = parts["contact"]
-    if c.gamma_n is not None and c.gamma_s is not None and "gamma" not in data.get("contact", {}):
+    given = data.get("contact", {})
+    if c.gamma_n is not None and c.gamma_s is not None and "gamma" not in given:
         c.gamma = None
+    elif (c.gamma_n is None) != (c.gamma_s is None) and "gamma" not in given:
+        # one of them alone would silently pair with gamma's default for the other
+        key = "gamma_n" if c.gamma_n is not None else "gamma_s"
+        raise SceneError(f"contact.{key}", given[key], "is given without the other dashpot",
+                         "give gamma (both dashpots), or both gamma_n and gamma_s")
     scene = Scene(name=name, **parts)
     validate(scene)
     return scene
@@ -463,6 +469,9 @@ def validate(scene: Scene) -> None:
     _choice("drive.driver", dr.driver, DRIVERS)
     _number("drive.vmin", dr.vmin, nonneg=True)
     _choice("drive.rest", dr.rest, REST_MODES)
+    if dr.driver == "propel_self" and dr.vmin != Drive.vmin:
+        raise SceneError("drive.vmin", dr.vmin, "is fixed at 1e-7 by fix propel/self (|v|^2 <= 1e-14 gets no force)",
+                         'drop vmin, or use driver = "selfprop"')
     if dr.rest == "random" and dr.driver != "selfprop":
         raise SceneError("drive.rest", dr.rest, f"is only implemented by driver = 'selfprop', not {dr.driver!r}",
                          'use driver = "selfprop" or rest = "none"')

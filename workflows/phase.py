@@ -56,6 +56,7 @@ class Transition:
     bracket: tuple[float, float]
     found: bool  # False: no change of phase inside the swept range (gamma_c is a bound)
     method: str = "crossing"  # "sigmoid" (fit over the leg) or "crossing" (bracketing steps)
+    bound: str = ""  # when not found: "above" (gamma_c > gamma_c field) or "below" (<)
     gamma_c_first: float = math.nan  # where |<order>| first crosses the threshold along the leg
 
     def to_dict(self) -> dict[str, Any]:
@@ -70,9 +71,10 @@ def transition(steps: pd.DataFrame, direction: str, threshold: float = VORTEX_TH
     where |<order>| first crosses the threshold is itself a random variable whose spread
     the bracketing steps do not show. gamma_c is therefore taken from a fit of a logistic
     curve lo + (hi - lo) / (1 + exp(-(gamma - g_m) / w)) to |<order>| over the whole leg
-    (weights 1/err^2, covariance scaled by chi2/dof, so the scatter of intermittent steps
-    widens the error): gamma_c is where the fitted curve crosses the threshold, its error
-    the propagated fit error combined with the step width / sqrt(12). Where the fit fails
+    (weights 1/err^2, covariance scaled by max(chi2/dof, 1), so the scatter of
+    intermittent steps widens the error): gamma_c is where the fitted curve crosses the
+    threshold, its error the propagated fit error, the step width / sqrt(12) and the
+    distance to the first crossing, in quadrature. Where the fit fails
     or does not cross, gamma_c falls back to the linear interpolation between the two
     steps that bracket the first crossing (``method = "crossing"``).
     """
@@ -93,9 +95,15 @@ def transition(steps: pd.DataFrame, direction: str, threshold: float = VORTEX_TH
             "Y": float(first.get("Y", math.nan)), "direction": direction}
     idx = next((i for i, p in enumerate(phases) if p == target), None)
     if idx is None or idx == 0:
-        # no transition inside the range: report the range end as a bound
+        # no transition inside the range: the range end as a bound, and on which side
         edge = float(g[-1] if idx is None else g[0])
-        return Transition(**meta, gamma_c=edge, gamma_c_err=math.nan, bracket=(edge, edge), found=False)
+        up = direction == "up"
+        # up, never a vortex: above the top; up, a vortex from the start: below the bottom;
+        # down, the vortex never went: below the bottom; down, none to lose: above the top
+        bound = "above" if (up and idx is None) or (not up and idx == 0) else "below"
+        edge = float(g.max() if bound == "above" else g.min())
+        return Transition(**meta, gamma_c=edge, gamma_c_err=math.nan, bracket=(edge, edge), found=False,
+                          bound=bound)
     g0, g1, o0, o1 = g[idx - 1], g[idx], o[idx - 1], o[idx]
     width = abs(g1 - g0)
     if o1 != o0:
@@ -116,7 +124,10 @@ def transition(steps: pd.DataFrame, direction: str, threshold: float = VORTEX_TH
     if fit is not None:
         gfit, efit = fit
         step = float(np.median(np.abs(np.diff(np.sort(g)))))
-        return Transition(**meta, gamma_c=gfit, gamma_c_err=math.hypot(efit, step / math.sqrt(12.0)),
+        # where the leg first crossed and where the fitted curve crosses differ by the
+        # intermittency of that leg: a systematic part of the error
+        err_fit = math.sqrt(efit**2 + (step / math.sqrt(12.0)) ** 2 + (gfit - gc) ** 2)
+        return Transition(**meta, gamma_c=gfit, gamma_c_err=err_fit,
                           bracket=bracket, found=True, method="sigmoid", gamma_c_first=float(gc))
     return Transition(**meta, gamma_c=float(gc), gamma_c_err=float(err), bracket=bracket, found=True,
                       gamma_c_first=float(gc))
@@ -145,10 +156,13 @@ def _sigmoid_crossing(g: np.ndarray, o: np.ndarray, oe: np.ndarray, threshold: f
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", OptimizeWarning)
-            popt, pcov = curve_fit(_logistic, x, y, p0=p0, sigma=sig, absolute_sigma=False, bounds=bounds,
+            popt, pcov = curve_fit(_logistic, x, y, p0=p0, sigma=sig, absolute_sigma=True, bounds=bounds,
                                    maxfev=20000)
     except (RuntimeError, ValueError):
         return None
+    # scatter beyond the error bars (intermittent steps) widens the error; never narrows it
+    chi2 = float(np.sum(((y - _logistic(x, *popt)) / sig) ** 2)) / max(len(x) - 4, 1)
+    pcov = pcov * max(chi2, 1.0)
     lo, hi = float(popt[0]), float(popt[1])
     if not (lo < threshold < hi) or not np.all(np.isfinite(pcov)):
         return None
@@ -220,11 +234,20 @@ def _wfit(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.n
     return coef, cov, chi2
 
 
-def state_equation(table: pd.DataFrame, n_boot: int = 2000, seed: int = 12345) -> StateEquation:
-    """Weighted straight-line fit of En against 1/C over the disordered runs. C0's error
-    combines a bootstrap over runs with a jackknife over the packing fractions."""
-    t = table[(table["phase"] == "disordered") & (table["a"] > 0)]
+#: below this packing fraction the mean free path approaches the box size (L = 15-25) and
+#: wall collisions, which the kinetic argument leaves out, take over: fig2 at C = 0.1
+STATE_EQUATION_C_MIN = 0.15
+
+
+def state_equation(table: pd.DataFrame, n_boot: int = 2000, seed: int = 12345,
+                   c_min: float = STATE_EQUATION_C_MIN) -> StateEquation:
+    """Weighted straight-line fit of En against 1/C over the disordered runs with C >= c_min.
+    C0's error combines a bootstrap over chains with a jackknife over the packing fractions."""
+    t = table[(table["phase"] == "disordered") & (table["a"] > 0) & (table["C"] >= c_min)]
     t = t[np.isfinite(t["En"]) & np.isfinite(t["En_err"])]
+    # the same run reached through two sweeps (equal physics, equal result) counts once
+    key = [c for c in ("L", "C", "a", "Y", "gamma", "direction", "index", "E") if c in t]
+    t = t.drop_duplicates(subset=key)
     if len(t) < 3 or t["C"].nunique() < 2:
         raise ValueError(f"state equation needs disordered runs at >= 2 packing fractions (have {len(t)} runs)")
     x = 1.0 / t["C"].to_numpy(float)
@@ -236,9 +259,13 @@ def state_equation(table: pd.DataFrame, n_boot: int = 2000, seed: int = 12345) -
     coef, cov, chi2 = _wfit(x, y, w)
     A, B = float(coef[0]), float(coef[1])
     rng = np.random.default_rng(seed)
+    # resample whole chains: the steps of one chain continue each other and are correlated
+    groups = t["chain"].to_numpy() if "chain" in t else np.arange(len(t))
+    members = [np.flatnonzero(groups == g) for g in pd.unique(groups)]
     boots = []
     for _ in range(n_boot):
-        idx = rng.integers(0, len(x), len(x))
+        pick = rng.integers(0, len(members), len(members))
+        idx = np.concatenate([members[k] for k in pick])
         if np.unique(x[idx]).size < 2:
             continue
         c, _, _ = _wfit(x[idx], y[idx], w[idx])

@@ -6,7 +6,7 @@ and the full one can confirm the quick one. The sweeps:
 
 * hysteresis -- L = 15, C = 0.45, a in {0.1, 1, 5}: gamma up then down (Figs. 1, 3);
 * phase -- L x C x a, gamma up then down: gamma_c on both legs (Fig. 6);
-* state -- C from 0.1 (0.15) to 0.55 or 0.7 at low gamma, a in {1, 5}: En against 1/C (Fig. 2);
+* state -- C from 0.1 (0.15) to 0.55 or 0.7 at low gamma, a in {0.5, 2}, three Y: En against 1/C (Fig. 2);
 * stiffness -- the hysteresis chain at a = 1 for other Y: sensitivity of gamma_c and C0;
 * snapshots -- N = 400, L = 25, a = 1, gamma = 1 and 5, fresh starts with a dump (Figs. 4, 5).
 
@@ -103,7 +103,9 @@ def make_plan(mode: str) -> Plan:
         "state", base_scene(),
         {"disks.C": [0.15, 0.25, 0.35, 0.45, 0.55] if quick else [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7],
          # a = 5 at C = 0.15 overlaps beyond the guard (0.54 R at gamma = 1): these disks are too soft there
-         "drive.a": [0.5, 2.0], **({} if quick else {"box.L": [15.0, 20.0]})},
+         "drive.a": [0.5, 2.0], **({} if quick else {"box.L": [15.0, 20.0]}),
+         # C0's dependence on the stiffness
+         "contact.Y": [3.0e4, Y_DEFAULT, 3.0e5]},
         "contact.gamma", [1.0, 2.0] if quick else [1.0, 1.5, 2.0], "up")
     plan.sweeps["stiffness"] = SweepSpec(
         "stiffness", base_scene(), {"contact.Y": [3.0e4, 3.0e5] if quick else [3.0e4, 3.0e5, 1.0e6],
@@ -111,7 +113,7 @@ def make_plan(mode: str) -> Plan:
     snap = base_scene(t_equil=10.0, t_measure=20.0)
     snap["box"]["L"] = 25.0
     snap["disks"] = {"N": 400, "seed": 1}
-    n_total = round(30.0 / (math.pi / math.sqrt(2 * Y_DEFAULT) / 50))
+    n_total = round(30.0 / (math.pi / math.sqrt(2 * Y_DEFAULT) / DEFAULT_DT_FRACTION))
     snap["output"] = {"dump_every": max(1, n_total // 60)}
     plan.sweeps["snapshots"] = SweepSpec("snapshots", snap, {"contact.gamma": [1.0, 5.0]},
                                          "drive.a", [1.0], "up")
@@ -286,24 +288,28 @@ def fig6_phase(trans: list[dict[str, Any]], out: Path) -> list[str]:
                 rows = sorted((t for t in trans if t["a"] == a and t["L"] == L and t["direction"] == direction),
                               key=lambda t: t["C"])
                 found = [t for t in rows if t["found"]]
-                bounds = [t for t in rows if not t["found"]]
+                above = [t for t in rows if not t["found"] and t.get("bound") == "above"]
+                below = [t for t in rows if not t["found"] and t.get("bound") == "below"]
                 if found:
                     ax.errorbar([t["gamma_c"] for t in found], [1 / t["C"] for t in found],
                                 xerr=[2 * t["gamma_c_err"] for t in found], marker=marker, ls=ls,
                                 color=colors[L], mfc=fill or colors[L], ms=5, capsize=2, lw=1,
                                 label=f"L = {L:g}, {direction}")
-                if bounds and direction == "up":
-                    ax.plot([t["gamma_c"] for t in bounds], [1 / t["C"] for t in bounds], ">", color=colors[L],
-                            ms=6, mfc="none")
+                # bounds: gamma_c beyond the swept range, drawn at its end and pointing outwards
+                for side, mk in ((above, ">"), (below, "<")):
+                    if side:
+                        ax.plot([t["gamma_c"] for t in side], [1 / t["C"] for t in side], mk, color=colors[L],
+                                ms=6, mfc="none" if direction == "down" else colors[L], alpha=0.8)
         ax.set_xlabel(r"$\gamma_c$")
-        ax.set_title(rf"$a = {a:g}$ (open $\triangleright$: no vortex up to $\gamma$ = 11)", fontsize=9.5)
+        ax.set_title(rf"$a = {a:g}$ ($\triangleright$ / $\triangleleft$: $\gamma_c$ beyond the swept range; "
+                     r"bars 2$\sigma$)", fontsize=9)
         ax.set_xlim(0.5, 11.8)
     axes[0][0].set_ylabel(r"$1/C$")
     for ax in axes[0]:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7.5, loc="upper left")
-    axes[0][0].text(0.97, 0.03, "vortex: right of the lines", transform=axes[0][0].transAxes, ha="right",
-                    fontsize=8, color="gray")
+    axes[0][0].text(0.97, 0.97, "vortex: right of the lines", transform=axes[0][0].transAxes, ha="right",
+                    va="top", fontsize=8, color="gray")
     _grid(axes)
     return _save(fig, out, "fig6")
 
@@ -416,6 +422,13 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path) 
             s, se = loglog_slope(dis["gamma"].to_numpy(), dis["E"].to_numpy())
             rec["E_gamma_slope"], rec["E_gamma_slope_err"] = s, se
             rec["E_at_gamma1"] = float(g[(g["direction"] == "up") & np.isclose(g["gamma"], 1.0)]["E"].mean())
+            st = tables.get("state")
+            if st is not None and (np.isclose(st["Y"], Y)).any():
+                try:
+                    fitY = state_equation(st[np.isclose(st["Y"], Y)])
+                    rec["C0"], rec["C0_err"] = fitY.C0, fitY.C0_err
+                except ValueError:
+                    pass
             sens.append(rec)
     report["stiffness_sensitivity"] = sens
     report["n_runs"] = int(sum(len(t) for t in tables.values()))
@@ -498,7 +511,8 @@ def report_markdown(r: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for t in sorted(r["gamma_c"], key=lambda t: (t["a"], t["L"], t["C"], t["direction"] != "up")):
-        gc = _f(t["gamma_c"], 2) if t["found"] else f"> {t['gamma_c']:g}" if t["direction"] == "up" else "n/a"
+        gc = _f(t["gamma_c"], 2) if t["found"] else (f"> {t['gamma_c']:g}" if t.get("bound") == "above"
+                                                      else f"< {t['gamma_c']:g}")
         lines.append(f"| {t['L']:g} | {t['C']:.3f} | {t['a']:g} | {t['direction']} | {gc} | "
                      f"{_f(t['gamma_c_err'], 2)} | {t.get('method', '')} | {_f(t.get('gamma_c_first'), 2)} | "
                      f"{t['bracket'][0]:g}–{t['bracket'][1]:g} |")
@@ -513,14 +527,16 @@ def report_markdown(r: dict[str, Any]) -> str:
                          f"{_f(law['delta_err'], 2)} ({law['n']} transitions, rms log residual "
                          f"{_f(law['rms_log_residual'], 3)})")
     lines += ["", "## Sensitivity to the stiffness Y (L = 15, C = 0.45, a = 1)", "",
-              "| Y | gamma_c up | gamma_c down | slope of log E(log gamma) | E at gamma = 1 |", "|---|---|---|---|---|"]
+              "| Y | gamma_c up | gamma_c down | slope of log E(log gamma) | E at gamma = 1 | C0 (state sweep only) |",
+              "|---|---|---|---|---|---|"]
     def gcell(s: dict[str, Any], k: str) -> str:
         v = s.get(k)
         return "none in range" if v is None else f"{v:.2f} ± {s.get(k + '_err') or 0:.2f}"
 
     for s in r["stiffness_sensitivity"]:
         lines.append(f"| {s['Y']:g} | {gcell(s, 'gamma_c_up')} | {gcell(s, 'gamma_c_down')} | "
-                     f"{_f(s['E_gamma_slope'], 2)} ± {_f(s['E_gamma_slope_err'], 2)} | {s['E_at_gamma1']:.4g} |")
+                     f"{_f(s['E_gamma_slope'], 2)} ± {_f(s['E_gamma_slope_err'], 2)} | {s['E_at_gamma1']:.4g} | "
+                     f"{_f(s.get('C0'))} ± {_f(s.get('C0_err'))} |")
     lines += ["", "## Cost", ""]
     for k, v in r["cost_breakdown_s"].items():
         lines.append(f"- {k}: {v:.1f} s")

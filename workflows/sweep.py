@@ -58,21 +58,22 @@ DIRECTIONS = ("up", "down", "up_down")
 @functools.cache
 def physics_version() -> str:
     """Hash of everything that changes what a run computes: templates, plugin sources,
-    the mapping and the initial states. Part of every chain's identity."""
+    the mapping, the initial states, scene defaults and validation, rendering and guards.
+    Part of every chain's identity."""
+    import selfprop
     import selfprop.fix_selfprop as fx
     import selfprop.templates as tp
 
-    root = Path(__file__).resolve().parent.parent
     files = sorted(Path(tp.__file__).parent.glob("*.j2")) + sorted(
         p for p in Path(fx.__file__).parent.iterdir() if p.suffix in (".cpp", ".h")
     )
-    files += [Path(__file__).resolve().parent.parent / "selfprop" / n for n in ("mapping.py", "initial.py")]
+    core = Path(selfprop.__file__).parent
+    files += [core / n for n in ("mapping.py", "initial.py", "scene.py", "deck.py", "guards.py")]
     h = hashlib.sha256(__version__.encode())
     for f in files:
         if f.exists():
             h.update(f.name.encode())
             h.update(f.read_bytes())
-    del root
     return h.hexdigest()[:12]
 
 
@@ -211,22 +212,24 @@ def build_chains(spec: SweepSpec, root: Path, np_ranks: int = 1) -> list[Chain]:
         for k, v in point.items():
             set_dotted(base, k, v)
         seq = spec.sequence()
-        # the scene's name is a label, not physics: equal chains of two sweeps share their runs
-        physics = {k: v for k, v in base.items() if k != "name"}
-        blob = json.dumps({"base": physics, "key": spec.key, "seq": seq, "code": version}, sort_keys=True, default=str)
-        cid = hashlib.sha256(blob.encode()).hexdigest()[:16]
-        steps = []
-        for i, (direction, value) in enumerate(seq):
+        scenes = []
+        for direction, value in seq:
             d = json.loads(json.dumps(base))
             set_dotted(d, spec.key, value)
             label = "_".join(f"{k.split('.')[-1]}{v}" for k, v in point.items())
             d["name"] = f"{spec.name}-{label}-{direction}-{value:g}" if label else f"{spec.name}-{direction}-{value:g}"
             try:
-                scene = scene_from_dict(d)
+                scenes.append(scene_from_dict(d))
             except SceneError as exc:
                 raise SceneError(exc.key, exc.value, f"(grid point {point}, {spec.key} = {value}) "
                                  + str(exc).split(": ", 1)[1].split("; ")[0], str(exc).rsplit("; ", 1)[-1]) from None
-            steps.append(Step(i, direction, value, scene, f"{cid}-{i:03d}"))
+        # the validated first scene, defaults filled in (a changed default is a changed chain);
+        # its name is a label, not physics: equal chains of two sweeps share their runs
+        physics = {k: v for k, v in scenes[0].to_dict().items() if k != "name"}
+        blob = json.dumps({"base": physics, "key": spec.key, "seq": seq, "code": version}, sort_keys=True, default=str)
+        cid = hashlib.sha256(blob.encode()).hexdigest()[:16]
+        steps = [Step(i, direction, value, scene, f"{cid}-{i:03d}")
+                 for i, ((direction, value), scene) in enumerate(zip(seq, scenes, strict=True))]
         # the first step starts from the initial state: check it as selfprop run would
         preflight(steps[0].scene)
         chains.append(Chain(cid, point, steps, root / "chains" / cid, np_ranks))
