@@ -29,6 +29,7 @@ from selfprop.deck import provenance
 from selfprop.run import write_json
 from selfprop.scene import DEFAULT_DT_FRACTION
 from selfprop.workflows.phase import (
+    STATE_EQUATION_C_MIN,
     VORTEX_THRESHOLD,
     add_phases,
     loglog_slope,
@@ -196,7 +197,7 @@ def fig1_energy(h: pd.DataFrame, out: Path) -> list[str]:
     axes[1].set_ylabel(r"$E/a$")
     axes[0].legend(ncol=2, loc="upper right", fontsize=7.5)
     axes[1].legend(loc="lower left")
-    axes[0].set_title(r"(a) $E(\gamma)$, $L=15$, $C=0.45$, up and down", fontsize=10)
+    axes[0].set_title(r"(a) $E(\gamma)$, $L=15$, $C=0.45$, up and down (bars 2$\sigma$)", fontsize=10)
     axes[1].set_title(r"(b) $E/a$: the disordered branches collapse", fontsize=10)
     _grid(axes)
     return _save(fig, out, "fig1")
@@ -207,9 +208,14 @@ def fig2_state(t: pd.DataFrame, fit: Any, out: Path) -> list[str]:
     fig, ax = plt.subplots(figsize=(5.8, 4.2))
     d = t[t["phase"] == "disordered"]
     markers = {15.0: "o", 20.0: "s", 25.0: "^"}
-    for (a, L), g in d.groupby(["a", "L"]):
+    fitted = d[d["C"] >= STATE_EQUATION_C_MIN]
+    for (a, L), g in fitted.groupby(["a", "L"]):
         ax.errorbar(1 / g["C"], g["En"], yerr=2 * g["En_err"], ls="none", marker=markers.get(float(L), "D"),
                     ms=4, capsize=2, label=f"a = {a:g}, L = {L:g}")
+    low = d[d["C"] < STATE_EQUATION_C_MIN]
+    if len(low):
+        ax.errorbar(1 / low["C"], low["En"], yerr=2 * low["En_err"], ls="none", marker="x", color="0.55", ms=4,
+                    capsize=2, label=rf"$C < {STATE_EQUATION_C_MIN:g}$, not fitted")
     x = np.linspace(0, 1 / d["C"].min() * 1.05, 100)
     ax.plot(x, fit.slope * x + fit.intercept, "k-", lw=1.2,
             label=rf"fit $E_n = A(1/C - k)$, $C_0 = {fit.C0:.3f} \pm {fit.C0_err:.3f}$")
@@ -218,7 +224,7 @@ def fig2_state(t: pd.DataFrame, fit: Any, out: Path) -> list[str]:
     ax.set_ylim(bottom=min(0.0, float(np.min(fit.slope * x + fit.intercept))))
     ax.set_xlabel(r"$1/C$")
     ax.set_ylabel(r"$E_n = E\gamma/(N a)$")
-    ax.set_title("State equation of the disordered phase", fontsize=10)
+    ax.set_title(r"State equation of the disordered phase (bars 2$\sigma$; $C_0 \pm 1\sigma$)", fontsize=10)
     ax.legend(fontsize=7.5, ncol=2)
     _grid(ax)
     return _save(fig, out, "fig2")
@@ -237,7 +243,7 @@ def fig3_moment(h: pd.DataFrame, root: Path, out: Path, a: float = 5.0) -> list[
     axes[0].axhline(0, color="k", lw=0.6)
     axes[0].set_xlabel(r"dissipation $\gamma$")
     axes[0].set_ylabel(r"kinetic momentum $M$")
-    axes[0].set_title(rf"(a) $M(\gamma)$, $L=15$, $C=0.45$, $a={a:g}$", fontsize=10)
+    axes[0].set_title(rf"(a) $M(\gamma)$, $L=15$, $C=0.45$, $a={a:g}$ (bars 2$\sigma$)", fontsize=10)
     axes[0].legend(fontsize=7.5)
     # M(t) along the up leg at the largest gamma and at the smallest
     up = g[g["direction"] == "up"].sort_values("gamma")
@@ -247,10 +253,11 @@ def fig3_moment(h: pd.DataFrame, root: Path, out: Path, a: float = 5.0) -> list[
             continue
         th = pd.read_parquet(d / "thermo.parquet")
         axes[1].plot(th["time"] - th["time"].iloc[0], th["M"], color=col, lw=0.8, label=rf"$\gamma = {row['gamma']:g}$")
-    axes[1].axvline(float(up.iloc[0]["t_start"]), color="gray", ls=":", lw=1)
+        # where this step's measurement window starts (t_equil, or later by MSER)
+        axes[1].axvline(float(row["t_start"]), color=col, ls=":", lw=1)
     axes[1].set_xlabel(r"time $t$ (from the start of the step)")
     axes[1].set_ylabel(r"$M(t)$")
-    axes[1].set_title("(b) $M(t)$ at fixed $\\gamma$ (dotted: end of transient)", fontsize=10)
+    axes[1].set_title("(b) $M(t)$ at fixed $\\gamma$ (dotted: start of the measurement)", fontsize=10)
     axes[1].legend(fontsize=8)
     _grid(axes)
     return _save(fig, out, "fig3")
