@@ -315,8 +315,7 @@ def fig6_phase(trans: list[dict[str, Any]], out: Path) -> list[str]:
     for ax in axes[0]:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7.5, loc="upper left")
-    axes[0][0].text(0.97, 0.97, "vortex: right of the lines", transform=axes[0][0].transAxes, ha="right",
-                    va="top", fontsize=8, color="gray")
+    fig.suptitle(r"Phase diagram: the vortex phase lies to the right of each line ($\gamma > \gamma_c$)", fontsize=10)
     _grid(axes)
     return _save(fig, out, "fig6")
 
