@@ -76,6 +76,19 @@ def _fmt(est: Estimate) -> str:
     return f"{est.mean:.{digits}f} \\pm {est.err:.{digits}f}"
 
 
+def _finish_box(fig: Figure, ax: Any, lx: float, ly: float, title: str | None, stem: str | Path) -> list[Path]:
+    """The box drawn to scale with a small margin, axis labels, title; saved."""
+    pad = 0.02 * max(lx, ly)
+    ax.set_xlim(-pad, lx + pad)
+    ax.set_ylim(-pad, ly + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("$x$")
+    ax.set_ylabel("$y$")
+    if title:
+        ax.set_title(title, loc="left", pad=4)
+    return _save(fig, stem)
+
+
 def snapshot(
     positions: ArrayLike, velocities: ArrayLike, box: tuple[float, float], stem: str | Path, *,
     radius: float | ArrayLike = 0.5, walls: tuple[bool, bool] = (True, True), title: str | None = None,
@@ -119,15 +132,7 @@ def snapshot(
             else:
                 ax.plot([0, lx], [0, 0], **style, solid_capstyle="butt")
                 ax.plot([0, lx], [ly, ly], **style, solid_capstyle="butt")
-        pad = 0.02 * max(lx, ly)
-        ax.set_xlim(-pad, lx + pad)
-        ax.set_ylim(-pad, ly + pad)
-        ax.set_aspect("equal")
-        ax.set_xlabel("$x$")
-        ax.set_ylabel("$y$")
-        if title:
-            ax.set_title(title, loc="left", pad=4)
-        return _save(fig, stem)
+        return _finish_box(fig, ax, lx, ly, title, stem)
 
 
 def time_series(
@@ -253,12 +258,4 @@ def velocity_field_plot(
         cb.set_label(r"$|\langle \mathbf{v} \rangle_\mathrm{cell}|$")
         ax.add_patch(Rectangle((0, 0), lx, ly, fill=False, lw=1.6 if all(walls) else 0.8,
                                ls="-" if all(walls) else "--", ec="black" if all(walls) else "0.5"))
-        pad = 0.02 * max(lx, ly)
-        ax.set_xlim(-pad, lx + pad)
-        ax.set_ylim(-pad, ly + pad)
-        ax.set_aspect("equal")
-        ax.set_xlabel("$x$")
-        ax.set_ylabel("$y$")
-        if title:
-            ax.set_title(title, loc="left", pad=4)
-        return _save(fig, stem)
+        return _finish_box(fig, ax, lx, ly, title, stem)
