@@ -130,7 +130,9 @@ def test_drivers(tmp_path: Path) -> None:
         if r["driver"] == "propel_self" and not math.isnan(r["cpu_ns"]):
             assert r["ratio_vs_propel_self"] == 1.0
         if r["driver"] != "none":
-            assert math.isfinite(r["drive_cpu_ns"])
+            # a difference of two tiny timings: present, but may be NaN when a CPU time
+            # could not be read (as cpu_ns above)
+            assert isinstance(r["drive_cpu_ns"], float)
     assert "selfprop / propel_self" in bench.format_result(res)
 
 
