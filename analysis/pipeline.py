@@ -33,6 +33,7 @@ from selfprop.analysis.dump import DumpIndex, Frame, iter_frames, read_frame, sc
 from selfprop.analysis.errors import InputError
 from selfprop.analysis.stats import Estimate, mean_with_error
 from selfprop.analysis.steady import classify_phase, measurement_start
+from selfprop.files import write_frame
 
 THERMO_TABLES = ("thermo.parquet", "thermo.csv")
 DUMP_PATTERNS = ("*.lammpstrj", "dump.*", "*.dump")
@@ -498,7 +499,7 @@ def analyze_run(
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
         if len(frame_df):
-            files.append(_write_csv(frame_df, out_dir / "frames.csv"))
+            files.append(write_frame(frame_df, out_dir / "frames.csv"))
         if make_figures and len(t) > 1:
             title = _title(params)
             xlabel = "$t$" if tcol == "time" else "step"
@@ -510,24 +511,17 @@ def analyze_run(
     return RunResult(out, files)
 
 
-def _write_csv(df: pd.DataFrame, path: Path) -> Path:
-    tmp = path.with_name(path.name + ".tmp")
-    df.to_csv(tmp, index=False)
-    tmp.replace(path)
-    return path
-
-
 def _write_run_tables(out_dir: Path, frame_df: pd.DataFrame, prof: ob.RadialProfile, apd: float,
                       hist: np.ndarray, corr_r: np.ndarray | None, corr_c: np.ndarray | None) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     files = [
-        _write_csv(pd.DataFrame({"r_lo": prof.edges[:-1], "r_hi": prof.edges[1:], "C": prof.density * apd,
+        write_frame(pd.DataFrame({"r_lo": prof.edges[:-1], "r_hi": prof.edges[1:], "C": prof.density * apd,
                                  "C_err": prof.err * apd}), out_dir / "density_profile.csv"),
-        _write_csv(pd.DataFrame({"u_lo": SPEED_EDGES[:-1], "u_hi": SPEED_EDGES[1:], "count": hist}),
+        write_frame(pd.DataFrame({"u_lo": SPEED_EDGES[:-1], "u_hi": SPEED_EDGES[1:], "count": hist}),
                    out_dir / "speed_histogram.csv"),
     ]
     if corr_r is not None and corr_c is not None:
-        files.append(_write_csv(pd.DataFrame({"r": corr_r, "C_vv": corr_c}), out_dir / "velocity_correlation.csv"))
+        files.append(write_frame(pd.DataFrame({"r": corr_r, "C_vv": corr_c}), out_dir / "velocity_correlation.csv"))
     return files
 
 
@@ -586,9 +580,7 @@ def analyze(
         rows.append(res.summary)
     table = pd.DataFrame(rows)
     out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / "summary.parquet.tmp"
-    table.to_parquet(tmp, index=False)
-    tmp.replace(out_dir / "summary.parquet")
-    _write_csv(table, out_dir / "summary.csv")
+    write_frame(table, out_dir / "summary.parquet")
+    write_frame(table, out_dir / "summary.csv")
     return table
 

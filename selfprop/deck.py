@@ -22,6 +22,7 @@ import jinja2
 
 from selfprop import __version__
 from selfprop.errors import SceneError
+from selfprop.files import write_text
 from selfprop.initial import make_state, write_data_file
 from selfprop.mapping import LammpsParams, to_lammps
 from selfprop.scene import Scene
@@ -142,14 +143,15 @@ def _plugin_identity() -> str:
     except FileNotFoundError as exc:
         return f"missing ({exc})"
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-    return f"{path} sha256:{digest} (built against lammps {_lammps_version()})"
+    return f"{path} sha256:{digest} (built against lammps {dist_version('lammps')})"
 
 
-def _lammps_version() -> str:
+def dist_version(dist: str) -> str:
+    """Installed version of a distribution, or 'not installed'."""
     from importlib import metadata
 
     try:
-        return metadata.version("lammps")
+        return metadata.version(dist)
     except metadata.PackageNotFoundError:
         return "not installed"
 
@@ -164,7 +166,7 @@ def _provenance() -> dict[str, str]:
     # looked up once per process: a sweep step paid 1.5 ms for it (docs/benchmarks.md)
     return {
         "selfprop": __version__,
-        "lammps": _lammps_version(),
+        "lammps": dist_version("lammps"),
         "plugin": _plugin_identity(),
         "python": sys.version.split()[0],
         "platform": platform.platform(),
@@ -189,7 +191,7 @@ def write_deck(
                          "fix the template (a block name, a variable, the Jinja syntax)") from None
     state = make_state(scene)
     write_data_file(d / DATA_NAME, state, params, f"selfprop scene {scene.name} ({scene.identity()})")
-    _atomic_write(d / DECK_NAME, text)
+    write_text(d / DECK_NAME, text)
     info = {
         "scene": scene.to_dict(),
         "identity": scene.identity(),
@@ -199,11 +201,6 @@ def write_deck(
         "versions": provenance(),
         "reproduce": command or f"cd {d} && lmp -in {DECK_NAME}",
     }
-    _atomic_write(d / SCENE_JSON, json.dumps(info, indent=2, default=str) + "\n")
+    write_text(d / SCENE_JSON, json.dumps(info, indent=2, default=str) + "\n")
     return Deck(d, scene, params)
 
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)

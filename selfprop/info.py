@@ -2,22 +2,15 @@
 
 from __future__ import annotations
 
-from importlib import metadata
 from typing import Any
 
 #: LAMMPS packages the decks rely on
 NEEDED_PACKAGES = ("GRANULAR", "BROWNIAN", "PLUGIN")
 
 
-def _version(dist: str) -> str:
-    try:
-        return metadata.version(dist)
-    except metadata.PackageNotFoundError:
-        return "not installed"
-
-
 def info() -> dict[str, Any]:
     from selfprop import __version__
+    from selfprop.deck import dist_version
     from selfprop.engine import open_lammps
     from selfprop.fix_selfprop import plugin_path
 
@@ -34,8 +27,8 @@ def info() -> dict[str, Any]:
         lmp.close()
     return {
         "selfprop": __version__,
-        "lammps": f"{version} (wheel {metadata.version('lammps')})",
-        "mpich": _version("mpich"),
+        "lammps": f"{version} (wheel {dist_version('lammps')})",
+        "mpich": dist_version("mpich"),
         "packages": {p: ("yes" if p in installed else "MISSING") for p in NEEDED_PACKAGES},
         "plugin": str(plugin_path()),
         "styles": {k: ("loaded" if v else "NOT LOADED") for k, v in styles.items()},

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from selfprop.errors import SceneError
+from selfprop.files import write_text
 from selfprop.mapping import LammpsParams
 from selfprop.scene import Scene
 
@@ -379,6 +380,4 @@ def write_data_file(path: Path, state: State, params: LammpsParams, title: str) 
     ]
     lines += ["", "Velocities", ""]
     lines += [f"{i + 1} {vx:.17g} {vy:.17g} 0 0 0 0" for i, (vx, vy) in enumerate(state.velocities)]
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(path)
+    write_text(path, "\n".join(lines) + "\n")

@@ -81,14 +81,6 @@ def contact_time_wall(Y: float, gamma_n: float) -> float:
     return math.pi / math.sqrt(w2) if w2 > 0 else math.inf
 
 
-def gamma_for_restitution(Y: float, e: float) -> float:
-    """Inverse of restitution_pair: the gamma_n that gives restitution e (0 < e <= 1)."""
-    if not 0.0 < e <= 1.0:
-        raise ValueError(f"restitution e = {e} must lie in (0, 1]")
-    q = -math.log(e) / math.pi
-    return q * math.sqrt(2.0 * Y / (1.0 + q * q))
-
-
 @dataclass(frozen=True)
 class LammpsParams:
     """Every LAMMPS number a deck needs, derived from one scene."""

@@ -42,6 +42,7 @@ from selfprop.analysis.stats import mean_with_error
 from selfprop.deck import DECK_NAME, DUMP_NAME, LOG_NAME, SCENE_JSON, Deck, write_deck
 from selfprop.engine import parse_log, parse_log_text, restart_step, run_inprocess, run_lmp
 from selfprop.errors import RunError, SceneError, read_input
+from selfprop.files import write_frame, write_json, write_text
 from selfprop.guards import preflight, raise_if_tripped
 from selfprop.mapping import to_lammps
 from selfprop.scene import Scene, scene_from_dict
@@ -115,22 +116,9 @@ def summarize(df: pd.DataFrame, scene: Scene) -> dict[str, Any]:
 
 
 def write_tables(df: pd.DataFrame, directory: Path) -> None:
-    """thermo.parquet and thermo.csv, each written to a temporary name and renamed."""
-    for name, writer in (("thermo.parquet", df.to_parquet), ("thermo.csv", df.to_csv)):
-        tmp = directory / (name + ".tmp")
-        writer(tmp, index=False)
-        tmp.replace(directory / name)
-
-
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    write_text(path, json.dumps(data, indent=2, default=float) + "\n")
-
-
-def write_text(path: Path, text: str) -> None:
-    """Write to a temporary name in the same directory, then rename (atomic on POSIX)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    """thermo.parquet and thermo.csv, each written atomically."""
+    for name in ("thermo.parquet", "thermo.csv"):
+        write_frame(df, directory / name)
 
 
 def output_bytes(scene: Scene) -> int:

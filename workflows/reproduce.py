@@ -15,7 +15,6 @@ Disordered runs of every sweep feed the state equation.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -26,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from selfprop.deck import provenance
-from selfprop.run import write_json
+from selfprop.files import write_json
 from selfprop.scene import DEFAULT_DT_FRACTION
 from selfprop.workflows.phase import (
     STATE_EQUATION_C_MIN,
@@ -351,7 +350,8 @@ def reproduce(mode: str, out: str | Path, *, force: bool = False, workers: int |
     report = analyse(plan, tables, runs, out)
     report["failures"] = failures
     report["reused_steps"] = int(sum(results[c.identity].reused for c in unique))
-    # a chain shared by two sweeps is one set of runs
+    # a chain shared by two sweeps is one set of runs; LAMMPS time of every run, whether
+    # it ran now or was reused from an earlier call
     report["n_runs"] = int(sum(len(c.steps) for c in unique))
     report["runs_wall_time_s"] = float(sum(s.get("wall_time_s", 0.0) for c in unique
                                            for s in results[c.identity].summaries))
@@ -437,9 +437,6 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path) 
                     pass
             sens.append(rec)
     report["stiffness_sensitivity"] = sens
-    report["n_runs"] = int(sum(len(t) for t in tables.values()))
-    # LAMMPS time of every run, whether it ran now or was reused from an earlier call
-    report["runs_wall_time_s"] = float(sum(t["wall_time_s"].sum() for t in tables.values()))
     return report
 
 
@@ -551,7 +548,3 @@ def report_markdown(r: dict[str, Any]) -> str:
     lines.append("")
     return "\n".join(lines)
 
-
-def load_report(out: str | Path) -> dict[str, Any]:
-    data: dict[str, Any] = json.loads((Path(out) / "report.json").read_text())
-    return data

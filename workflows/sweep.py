@@ -38,17 +38,17 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from selfprop import __version__
 from selfprop.deck import DATA_NAME, DECK_NAME, LOG_NAME, SCENE_JSON, provenance, render_deck
 from selfprop.engine import parse_log, run_inprocess, run_lmp
 from selfprop.errors import RunError, SceneError, read_input
+from selfprop.files import write_frame, write_json, write_text
 from selfprop.guards import preflight, raise_if_tripped
 from selfprop.initial import make_state, write_data_file
 from selfprop.mapping import to_lammps
-from selfprop.run import FAILED, SUMMARY, summarize, write_json, write_tables, write_text
+from selfprop.run import FAILED, SUMMARY, summarize, write_tables
 from selfprop.scene import Scene, load_scene, scene_from_dict, set_dotted
 
 RESTART_NAME = "restart.end"
@@ -251,9 +251,7 @@ def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: 
     else:
         rel = str(Path("..") / restart_in.parent.name / restart_in.name)
     text = render_deck(scene, params, restart_file=rel) + f"write_restart   {RESTART_NAME}\n"
-    tmp = d / (DECK_NAME + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(d / DECK_NAME)
+    write_text(d / DECK_NAME, text)
     write_json(d / SCENE_JSON, {
         "scene": scene.to_dict(), "identity": step.identity, "derived": params.to_dict(),
         "continues_from": rel, "versions": provenance(), "physics_version": physics_version(),
@@ -458,10 +456,8 @@ def collect(results: list[ChainResult], root: Path, name: str, wall_time_s: floa
         for s in res.summaries:
             rows.append({"chain": res.identity, **point, **s})
     table = pd.DataFrame(rows)
-    for fname, writer in (("sweep.parquet", table.to_parquet), ("sweep.csv", table.to_csv)):
-        tmp = root / (fname + ".tmp")
-        writer(tmp, index=False)
-        tmp.replace(root / fname)
+    for fname in ("sweep.parquet", "sweep.csv"):
+        write_frame(table, root / fname)
     failures = [r for r in results if r.failure is not None]
     write_json(root / "sweep.json", {
         "name": name, "chains": len(results), "steps": len(table),
@@ -486,9 +482,7 @@ def run_sweep(spec: SweepSpec, root: str | Path, *, force: bool = False, workers
     return collect(results, root, spec.name, time.perf_counter() - t0)
 
 
+
 def summary_table(root: str | Path) -> pd.DataFrame:
+    """The step table a sweep wrote (sweep.parquet)."""
     return pd.read_parquet(Path(root) / "sweep.parquet")
-
-
-def finite(x: Any) -> bool:
-    return isinstance(x, int | float) and bool(np.isfinite(x))
