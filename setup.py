@@ -45,6 +45,7 @@ plugin = Extension(
     sources=[
         "fix_selfprop/fix_selfprop.cpp",
         "fix_selfprop/fix_gear3.cpp",
+        "fix_selfprop/fix_selfprop_walls.cpp",
         "fix_selfprop/compute_selfprop_contacts.cpp",
         "fix_selfprop/selfpropplugin.cpp",
     ],

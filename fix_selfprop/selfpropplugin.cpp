@@ -1,11 +1,13 @@
 /* ----------------------------------------------------------------------
-   Registers fix selfprop and compute selfprop/contacts as a LAMMPS plugin.
+   Registers the fixes selfprop, selfprop/walls and gear3 and the compute
+   selfprop/contacts as a LAMMPS plugin.
    The wheel ships no lammpsplugin.h, so the (stable, C) plugin ABI is
    declared here; the version string is taken from the running instance.
 ------------------------------------------------------------------------- */
 
 #include "compute_selfprop_contacts.h"
 #include "fix_selfprop.h"
+#include "fix_selfprop_walls.h"
 #include "fix_gear3.h"
 
 #include "lammps.h"
@@ -40,6 +42,11 @@ static Fix *gear3_creator(LAMMPS *lmp, int argc, char **argv)
   return new FixGear3(lmp, argc, argv);
 }
 
+static Fix *walls_creator(LAMMPS *lmp, int argc, char **argv)
+{
+  return new FixSelfPropWalls(lmp, argc, argv);
+}
+
 static Compute *contacts_creator(LAMMPS *lmp, int argc, char **argv)
 {
   return new ComputeSelfPropContacts(lmp, argc, argv);
@@ -64,6 +71,12 @@ extern "C" void lammpsplugin_init(void *lmp, void *handle, void *regfunc)
   plugin.name = "gear3";
   plugin.info = "third-order Gear predictor-corrector integrator (selfprop)";
   plugin.creator.v2 = (lammpsplugin_factory2 *) &gear3_creator;
+  (*register_plugin)(&plugin, lmp);
+
+  plugin.style = "fix";
+  plugin.name = "selfprop/walls";
+  plugin.info = "flat Hookean walls with linear dashpots, both axes in one pass (selfprop)";
+  plugin.creator.v2 = (lammpsplugin_factory2 *) &walls_creator;
   (*register_plugin)(&plugin, lmp);
 
   plugin.style = "compute";

@@ -22,16 +22,17 @@ The normal relative coordinate obeys delta'' + 2 gamma_n delta' + 2 Y delta = 0:
 overdamped for gamma_n >= sqrt(2Y). The tangential relative speed of a sliding
 pair decays as exp(-2 gamma_s t) during the contact.
 
-Walls (``fix wall/gran hooke``) use m_eff = m (the wall does not move), so the same
-laws need Kn = Y m, gamma_n^L = gamma_n, gamma_t^L = gamma_s, and a wall contact obeys
+Walls (``fix selfprop/walls``, or LAMMPS's ``fix wall/gran hooke`` with ``box.wall_fix``)
+use m_eff = m (the wall does not move), so the same laws need Kn = Y m,
+gamma_n^L = gamma_n, gamma_t^L = gamma_s (and the same xmu), and a wall contact obeys
 delta'' + gamma_n delta' + Y delta = 0:
 
     e_wall = exp(-pi gamma_n / sqrt(4Y - gamma_n^2)),  t_c,wall = 2 pi / sqrt(4Y - gamma_n^2).
 
 Two LAMMPS 22Jul2025 quirks, measured here (tests/test_physics.py):
 * wall/gran hooke with gamma_n = 0 returns NaN forces (it divides gamma_t by
-  gamma_n internally), so gamma_n^L is floored at WALL_GAMMA_N_FLOOR, which
-  changes e_wall by about 1e-14;
+  gamma_n internally), so its gamma_n^L is floored at WALL_GAMMA_N_FLOOR, which
+  changes e_wall by about 1e-14 (fix selfprop/walls takes gamma_n = 0 as it is);
 * the tangential wall damping carries no contact-radius factor for hooke walls
   (measured for R = 0.5 and 1.5), so no correction is applied.
 
@@ -103,7 +104,8 @@ class LammpsParams:
     gammat: float
     xmu: float
     dampflag: int
-    # fix wall/gran hooke (meaningful when walls)
+    # the wall fix, selfprop/walls or wall/gran hooke (meaningful when walls)
+    wall_fix: str
     wall_kn: float
     wall_gamman: float
     wall_gammat: float
@@ -156,8 +158,9 @@ def to_lammps(scene: Scene) -> LammpsParams:
         gammat=2.0 * gs,
         xmu=XMU_MAX,
         dampflag=1 if gs > 0 else 0,
+        wall_fix=scene.box.wall_fix,
         wall_kn=Y * m,
-        wall_gamman=max(wgn, WALL_GAMMA_N_FLOOR),
+        wall_gamman=max(wgn, WALL_GAMMA_N_FLOOR) if scene.box.wall_fix == "wall/gran" else wgn,
         wall_gammat=wgs,
         wall_dampflag=1 if wgs > 0 else 0,
         accel=scene.drive.a,

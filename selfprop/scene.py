@@ -51,6 +51,9 @@ MAX_DAMPING_STEP = 0.5
 GEAR3_MAX_DAMPING_STEP = 0.12
 
 WALLS = ("dissipative", "elastic", "periodic")
+#: the LAMMPS fix that applies the walls' laws: the plugin's one pass for both axes, or
+#: LAMMPS's own fix wall/gran hooke (one per axis), kept as the reference it is tested against
+WALL_FIXES = ("selfprop/walls", "wall/gran")
 INITS = ("auto", "rsa", "square", "triangular", "explicit")
 INIT_VELOCITIES = ("random", "rest", "uniform")
 DRIVERS = ("selfprop", "propel_self", "addforce", "python_callback")
@@ -69,6 +72,7 @@ class Box:
     Lx: float | None = None
     Ly: float | None = None
     walls: str = "dissipative"
+    wall_fix: str = "selfprop/walls"
 
     @property
     def lx(self) -> float:
@@ -377,6 +381,7 @@ def validate(scene: Scene) -> None:
 
     # box
     _choice("box.walls", b.walls, WALLS)
+    _choice("box.wall_fix", b.wall_fix, WALL_FIXES)
     if b.L is not None and (b.Lx is not None or b.Ly is not None):
         raise SceneError("box.L", b.L, "is given together with Lx/Ly", "give either L or both Lx and Ly")
     if b.L is None and (b.Lx is None or b.Ly is None):

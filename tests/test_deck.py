@@ -133,19 +133,34 @@ def test_no_dump_lines_without_dumps() -> None:
     assert lines_with(render(output__restart_every=1000), "restart") == ["restart         1000 restart.a restart.b"]
 
 
+def wall_fix_words(text: str) -> dict[str, str]:
+    """The keyword values of the one fix selfprop/walls line."""
+    (line,) = lines_with(text, "selfprop/walls")
+    w = line.split()
+    assert w[:4] == ["fix", "walls", "all", "selfprop/walls"]
+    return {"kn": w[5], "gamman": w[7], "gammat": w[9], "xmu": w[11], "x": " ".join(w[13:15]),
+            "y": " ".join(w[16:18])}
+
+
 def test_no_wall_fixes_in_a_periodic_box() -> None:
     walled = render()
-    assert len(lines_with(walled, "wall/gran")) == 2
+    assert wall_fix_words(walled) == {"kn": "100000.0", "gamman": "1.0", "gammat": "1.0", "xmu": "10000.0",
+                                      "x": "0.0 15.0", "y": "0.0 15.0"}
+    assert not lines_with(walled, "wall/gran")
     assert "boundary        f f p" in walled
-    periodic = render(box__walls="periodic")
-    assert not lines_with(periodic, "wall/gran") and "wall" not in " ".join(commands(periodic))
-    assert "boundary        p p p" in periodic
+    reference = render(box__wall_fix="wall/gran")
+    assert len(lines_with(reference, "wall/gran")) == 2 and not lines_with(reference, "selfprop/walls")
+    for periodic in (render(box__walls="periodic"), render(box__walls="periodic", box__wall_fix="wall/gran")):
+        assert "wall" not in " ".join(commands(periodic))
+        assert "boundary        p p p" in periodic
 
 
 def test_elastic_walls_have_no_wall_dissipation() -> None:
-    for ln in lines_with(render(box__walls="elastic"), "wall/gran"):
-        w = ln.split()
-        assert float(w[7]) < 1e-11 and w[8] == "0.0" and w[10] == "0"  # gamma_n floored, gamma_t 0, dampflag 0
+    w = wall_fix_words(render(box__walls="elastic"))
+    assert w["gamman"] == "0.0" and w["gammat"] == "0.0"  # exactly: the plugin takes gamma_n = 0
+    for ln in lines_with(render(box__walls="elastic", box__wall_fix="wall/gran"), "wall/gran"):
+        w2 = ln.split()
+        assert float(w2[7]) < 1e-11 and w2[8] == "0.0" and w2[10] == "0"  # gamma_n floored, gamma_t 0, dampflag 0
 
 
 def test_no_drive_when_a_is_zero() -> None:
@@ -178,7 +193,9 @@ def test_no_tangential_term_when_gamma_s_is_zero() -> None:
     assert "gamma_t_pair" not in off and "tangential" not in off
     pair = lines_with(off, "pair_style")[0].split()
     assert pair[4] == "4.0" and pair[5] == "0" and pair[7] == "0"  # gamma_n^L = 2 gamma_n; gamma_t 0, dampflag 0
-    for ln in lines_with(off, "wall/gran"):
+    assert wall_fix_words(off)["gamman"] == "2.0" and wall_fix_words(off)["gammat"] == "0.0"
+    for ln in lines_with(render(contact__gamma=None, contact__gamma_n=2.0, contact__gamma_s=0.0,
+                                box__wall_fix="wall/gran"), "wall/gran"):
         w = ln.split()
         assert w[7] == "2.0" and w[8] == "0.0" and w[10] == "0"
     assert "gammat 0.0" in lines_with(off, "selfprop/contacts")[0]

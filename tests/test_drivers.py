@@ -67,17 +67,31 @@ GAS = {
 @pytest.mark.slow
 def test_drivers_agree_on_steady_state_energy(tmp_path: Path) -> None:
     """Steady-state E of the examples/gas.toml-like gas (129 disks, L = 15, C = 0.45) from
-    each driver against fix selfprop, within 3 combined standard errors (summary E_err:
-    the integrated autocorrelation time is taken into account). Each driver's own power
-    tally balances the dissipation to 2 %."""
-    summaries = {}
-    for driver in DRIVERS:
+    each driver (seed 7) against the distribution of fix selfprop's runs over six seeds,
+    within 3 run-to-run standard deviations. Each driver's own power tally balances the
+    dissipation to 2 %.
+
+    Why the seeds: a run's E_err (integrated autocorrelation time) misses the slow
+    fluctuations of this gas. Over ten seeds E scatters by 32 from run to run while the
+    runs' E_err have a median of 13 (docs/benchmarks.md). addforce (rounding in its
+    atom-style variables) follows a trajectory of its own after a few thousand steps, so
+    its E is one more sample of that distribution, and a per-run E_err would judge it
+    unfairly. The other drivers follow selfprop's trajectory."""
+    ensemble = {}
+    for seed in range(2, 8):  # GAS's seed 7 among them
+        data = {**GAS, "disks": {**GAS["disks"], "seed": seed}}
+        ensemble[seed] = run_scene_dict(data, tmp_path / f"selfprop-seed{seed}").summary
+    energies = np.array([s["E"] for s in ensemble.values()])
+    spread = float(energies.std(ddof=1))
+    # a driven, dissipative gas scatters, but by a few per cent at most
+    assert 1e-3 * energies.mean() < spread < 0.05 * energies.mean()
+    summaries = {"selfprop": ensemble[GAS["disks"]["seed"]]}
+    for driver in DRIVERS[1:]:
         summaries[driver] = run_scene_dict(with_driver(GAS, driver), tmp_path / driver).summary
-    ref = summaries["selfprop"]
-    assert ref["abs_order"] < 0.3  # disordered gas
+    assert summaries["selfprop"]["abs_order"] < 0.3  # disordered gas
     for driver, s in summaries.items():
         assert abs(s["balance_residual"]) < 0.02, driver
-        sigma = math.hypot(s["E_err"], ref["E_err"])
-        assert abs(s["E"] - ref["E"]) <= 3 * sigma, (driver, s["E"], ref["E"], sigma)
+        bound = 3 * spread * math.sqrt(1 + 1 / len(energies))
+        assert abs(s["E"] - energies.mean()) <= bound, (driver, s["E"], energies.mean(), spread)
         # a sound error bar: a few per cent of E, not zero and not everything
-        assert 1e-4 * ref["E"] < s["E_err"] < 0.05 * ref["E"], driver
+        assert 1e-4 * s["E"] < s["E_err"] < 0.05 * s["E"], driver

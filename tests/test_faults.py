@@ -149,6 +149,8 @@ CATALOGUE: dict[str, Bad] = {
     "unknown key": run_bad(edit("gamma = 1.0", "gama = 1.0"), "contact.gama = 1.0: is not a scene key"),
     "unknown section": run_bad(BASE + "[boxx]\nL = 1\n", "boxx = {'L': 1}: is not a scene section"),
     "unknown walls": run_bad(section("box", 'walls = "sticky"\n'), "box.walls = 'sticky': is not allowed"),
+    "unknown wall fix": run_bad(section("box", 'wall_fix = "wall/region"\n'),
+                                "box.wall_fix = 'wall/region': is not allowed"),
     "unknown driver": run_bad(section("drive", 'driver = "magic"\n'), "drive.driver = 'magic': is not allowed"),
     "unknown integrator": run_bad(section("run", 'integrator = "rk4"\n'), "run.integrator = 'rk4': is not allowed"),
     "unknown dump field": run_bad(section("output", 'dump_every = 10\ndump_fields = ["q"]\n'),

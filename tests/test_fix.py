@@ -96,6 +96,57 @@ run             0
     assert fix_scalar(lmp, "drive") == pytest.approx(mass * a * (v0 + a * (t - 0.5 * dt)), rel=1e-12)
 
 
+@pytest.mark.parametrize("xmu", [None, 0.005])
+def test_selfprop_walls_force_law(lmp_instance: Any, xmu: float | None) -> None:
+    """F_n = kn d - m gamman (v.n) along the inward normal, F_t = -m gammat v_t, |F_t| capped
+    at xmu |F_n|: on a disk at each wall, one in a corner (both walls act), one inside
+    (nothing acts), with per-atom masses and radii."""
+    lmp, kn, gn, gt = lmp_instance, 1000.0, 3.0, 2.0
+    lmp.commands_string(head(boundary="f f p"))
+    disks = [
+        {"x": (0.3, 5.0), "v": (-1.0, 0.5), "m": 2.0},  # left wall, d = 0.2, approaching
+        {"x": (19.9, 7.0), "v": (0.5, -0.25), "m": 1.0, "r": 0.25},  # right wall, d = 0.15
+        {"x": (12.0, 0.45), "v": (0.75, 1.0), "m": 1.5},  # bottom wall, leaving
+        {"x": (0.4, 19.8), "v": (-0.5, 0.5), "m": 1.0},  # top left corner
+        {"x": (10.0, 10.0), "v": (1.0, 1.0), "m": 1.0},  # free
+    ]
+    add_disks(lmp, disks)
+    cap = "" if xmu is None else f" xmu {xmu!r}"
+    lmp.commands_string(f"""
+fix             walls all selfprop/walls kn {kn!r} gamman {gn!r} gammat {gt!r}{cap} x 0 20 y 0 20
+fix             integrate all nve
+timestep        1e-4
+run             0
+""")
+
+    def wall_force(d: float, vn: float, vt: float, m: float) -> tuple[float, float]:
+        fn = kn * d - m * gn * vn
+        ft = -m * gt * vt
+        if xmu is not None:
+            ft = math.copysign(min(abs(ft), xmu * abs(fn)), ft)
+        return fn, ft
+
+    expected = np.zeros((5, 2))
+    fn, ft = wall_force(0.2, -1.0, 0.5, 2.0)
+    expected[0] = (fn, ft)
+    fn, ft = wall_force(0.15, -0.5, -0.25, 1.0)
+    expected[1] = (-fn, ft)
+    fn, ft = wall_force(0.05, 1.0, 0.75, 1.5)
+    expected[2] = (ft, fn)
+    fx_n, fx_t = wall_force(0.1, -0.5, 0.5, 1.0)  # left wall: normal +x, v.n = vx, v_t = vy
+    fy_n, fy_t = wall_force(0.3, -0.5, -0.5, 1.0)  # top wall: normal -y, v.n = -0.5, v_t = vx
+    expected[3] = (fx_n + fy_t, fx_t - fy_n)
+    np.testing.assert_allclose(by_id(lmp, "f")[:, :2], expected, rtol=1e-13, atol=1e-13)
+
+
+def test_selfprop_walls_need_fixed_boundaries(lmp_instance: Any) -> None:
+    lmp_instance.commands_string(head())
+    lmp_instance.command("create_atoms 1 single 5 5 0")
+    lmp_instance.command("fix w all selfprop/walls kn 1 y 0 20")
+    with pytest.raises(Exception, match="Fix selfprop/walls y walls need a non-periodic y boundary"):
+        lmp_instance.command("run 0")
+
+
 def test_rest_below_vmin_gets_no_force_and_is_counted(lmp_instance: Any) -> None:
     """|v| <= vmin (default 1e-7) has no direction: no force, and f_ID[2] counts it."""
     lmp, a = lmp_instance, 2.0
@@ -393,6 +444,11 @@ def test_rest_random_direction_is_the_same_on_two_ranks(tmp_path: Path) -> None:
         ("compute c all selfprop/contacts kn 1 stiff 2", "Unknown compute selfprop/contacts keyword: stiff"),
         ("compute c all selfprop/contacts kn -1", "Compute selfprop/contacts kn must be >= 0, got -1"),
         ("compute c all selfprop/contacts kn 1 wall 1 1 1 5 0 0 10", "wall needs xlo < xhi and ylo < yhi"),
+        ("fix w all selfprop/walls gamman 1 x 0 10", "Fix selfprop/walls needs the kn keyword"),
+        ("fix w all selfprop/walls kn 1", "Fix selfprop/walls needs x LO HI and/or y LO HI"),
+        ("fix w all selfprop/walls kn 1 x 10 0", "Fix selfprop/walls x needs LO < HI, got 10 0"),
+        ("fix w all selfprop/walls kn 1 gammat -2 x 0 10", "Fix selfprop/walls gammat must be >= 0, got -2"),
+        ("fix w all selfprop/walls kn 1 z 0 1", "Unknown fix selfprop/walls keyword: z"),
     ],
 )
 def test_bad_arguments_name_the_command_keyword_and_value(lmp_instance: Any, command: str, message: str) -> None:
@@ -413,7 +469,8 @@ def test_fix_needs_masses(lmp_instance: Any) -> None:
 
 
 def test_plugin_styles_are_registered_without_plugin_load(lmp_instance: Any) -> None:
-    for style, name in (("fix", "selfprop"), ("fix", "gear3"), ("compute", "selfprop/contacts")):
+    styles = (("fix", "selfprop"), ("fix", "gear3"), ("fix", "selfprop/walls"), ("compute", "selfprop/contacts"))
+    for style, name in styles:
         assert lmp_instance.has_style(style, name), (style, name)
 
 

@@ -35,7 +35,7 @@ from simhelpers import Trajectory, collide, run_scene_dict
 
 from selfprop import mapping
 from selfprop.engine import lmp_command, parse_log, run_env
-from selfprop.scene import DEFAULT_DT_FRACTION, resolve_dt, scene_from_dict
+from selfprop.scene import DEFAULT_DT_FRACTION, WALL_FIXES, resolve_dt, scene_from_dict
 
 Y = 1.0e5
 L_BOX = 20.0
@@ -68,10 +68,11 @@ def pair_scene(gamma_n: float, gamma_s: float, *, b: float = 0.0, gap: float = 0
 
 
 def wall_scene(gamma_n: float, gamma_s: float, *, vt: float = 0.0, gap: float = 0.05, v: float = 1.0,
-               R: float = 0.5, walls: str = "dissipative", t: float = 0.08) -> dict[str, Any]:
+               R: float = 0.5, walls: str = "dissipative", t: float = 0.08,
+               wall_fix: str = "selfprop/walls") -> dict[str, Any]:
     """One disk 'gap' from the wall x = 0, moving towards it at v with tangential speed vt."""
     return {
-        "box": {"L": L_BOX, "walls": walls},
+        "box": {"L": L_BOX, "walls": walls, "wall_fix": wall_fix},
         "disks": {"positions": [[R + gap, 0.5 * L_BOX]], "velocities": [[-v, vt]], "R": R},
         "contact": {"gamma_n": gamma_n, "gamma_s": gamma_s},
         "drive": {"a": 0.0},
@@ -131,9 +132,10 @@ def test_head_on_pair_collision(tmp_path: Path, gamma: float) -> None:
     assert e == pytest.approx(mapping.restitution_pair(Y, gamma), abs=2 * gamma * tr.dt + KINK)
 
 
+@pytest.mark.parametrize("wall_fix", WALL_FIXES)
 @pytest.mark.parametrize("gamma", GAMMAS)
-def test_disk_hits_wall(tmp_path: Path, gamma: float) -> None:
-    tr = collide(wall_scene(gamma, gamma), tmp_path)
+def test_disk_hits_wall(tmp_path: Path, gamma: float, wall_fix: str) -> None:
+    tr = collide(wall_scene(gamma, gamma, wall_fix=wall_fix), tmp_path)
     start, end = contact_interval(tr, overlap(tr, 0.5, wall=True))
     tc = end - start
     tc_th = mapping.contact_time_wall(Y, gamma)
@@ -161,13 +163,15 @@ def test_oblique_pair_collision_damps_relative_tangential_motion(
     assert 0 < ratio < 1
 
 
+@pytest.mark.parametrize("wall_fix", WALL_FIXES)
 @pytest.mark.parametrize(("gamma_n", "gamma_s"), [(2.0, 2.0), (11.0, 11.0), (1.0, 11.0)])
-def test_oblique_wall_collision_damps_tangential_speed(tmp_path: Path, gamma_n: float, gamma_s: float) -> None:
+def test_oblique_wall_collision_damps_tangential_speed(tmp_path: Path, gamma_n: float, gamma_s: float,
+                                                       wall_fix: str) -> None:
     """v_t after / before = exp(-gamma_s t_c,wall), for R = 0.5 and R = 1.5 alike: the hooke
     wall has no contact-radius factor in its tangential damping (LAMMPS-NOTES.md)."""
     ratios = []
     for R in (0.5, 1.5):
-        tr = collide(wall_scene(gamma_n, gamma_s, vt=0.5, R=R), tmp_path / f"R{R}")
+        tr = collide(wall_scene(gamma_n, gamma_s, vt=0.5, R=R, wall_fix=wall_fix), tmp_path / f"R{R}")
         ratios.append(tr.v[-1, 0, 1] / tr.v[0, 0, 1])
     expected = math.exp(-gamma_s * mapping.contact_time_wall(Y, gamma_n))
     for ratio in ratios:
@@ -176,15 +180,35 @@ def test_oblique_wall_collision_damps_tangential_speed(tmp_path: Path, gamma_n: 
     assert ratios[1] == pytest.approx(ratios[0], rel=1e-12)
 
 
+@pytest.mark.parametrize("walls", ["dissipative", "elastic"])
+def test_selfprop_walls_follow_wall_gran(tmp_path: Path, walls: str) -> None:
+    """fix selfprop/walls applies the laws of LAMMPS's fix wall/gran hooke (rotation left
+    out, as the disks do not turn): a driven gas of 92 disks in contact with all four walls
+    follows the same trajectory with either, to the 10 digits the dump prints, for 850
+    steps. (Beyond about 1000 steps the chaos of the gas lifts rounding above that.)"""
+    scene = {"box": {"L": 12.0, "walls": walls}, "disks": {"C": 0.5, "init": "rsa", "seed": 3, "init_speed": 3.0},
+             "contact": {"gamma": 5.0}, "drive": {"a": 2.0},
+             "run": {"t_equil": 0.0, "t_measure": 0.3, "thermo_every": 1, "sample_every": 1}}
+    runs = {}
+    for wall_fix in WALL_FIXES:
+        runs[wall_fix] = collide({**scene, "box": {**scene["box"], "wall_fix": wall_fix}},
+                                 tmp_path / wall_fix.replace("/", "_"))
+    ours, theirs = runs["selfprop/walls"], runs["wall/gran"]
+    assert ours.x.shape[0] > 800
+    assert ours.thermo["n_wall_contacts"].sum() > 200, "the test needs many disk-wall contact steps"
+    np.testing.assert_allclose(ours.x, theirs.x, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(ours.v, theirs.v, rtol=0, atol=1e-7)
+
+
 # --------------------------------------------------------------- observables
-@pytest.mark.parametrize("wall", [False, True])
-def test_elastic_collision_keeps_verlet_energy(tmp_path: Path, wall: bool) -> None:
+@pytest.mark.parametrize("wall", [False, *WALL_FIXES])
+def test_elastic_collision_keeps_verlet_energy(tmp_path: Path, wall: bool | str) -> None:
     """gamma = 0: through a Hookean contact, velocity Verlet conserves exactly the shadow
     energy KE + (1 - (omega0 dt)^2/4) E_el, so E - (omega0 dt)^2/4 E_el (thermo columns,
     E_el from compute selfprop/contacts) must stay constant to the 12 digits thermo
     prints. That holds only if E_el uses the force's stiffness and KE the disk's mass;
     across the whole run E returns to E0 within the kink error."""
-    data = wall_scene(0.0, 0.0, walls="elastic") if wall else pair_scene(0.0, 0.0)
+    data = wall_scene(0.0, 0.0, walls="elastic", wall_fix=wall) if isinstance(wall, str) else pair_scene(0.0, 0.0)
     tr = collide(data, tmp_path)
     E = tr.thermo["E"].to_numpy()
     E_el = tr.thermo["E_el"].to_numpy()

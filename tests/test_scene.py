@@ -132,6 +132,8 @@ CASES: list[tuple[str, dict[str, Any], str, str, str, str]] = [
     ("seed float", with_(disks__seed=2.5), "disks.seed", "2.5", "must be an integer", "seed = 100"),
     # choices and explicit states
     ("walls", with_(box__walls="sticky"), "box.walls", "'sticky'", "not allowed", "dissipative, elastic, periodic"),
+    ("wall fix", with_(box__wall_fix="wall/lj93"), "box.wall_fix", "'wall/lj93'", "not allowed",
+     "selfprop/walls, wall/gran"),
     ("driver", with_(drive__driver="magic"), "drive.driver", "'magic'", "not allowed", "selfprop, propel_self"),
     ("integrator", with_(run__integrator="rk4"), "run.integrator", "'rk4'", "not allowed", "verlet, gear3"),
     ("positions ignored", with_(disks__C=None, disks__init="rsa", disks__positions=[[2.0, 2.0]]),

@@ -951,6 +951,8 @@ def tuning_variants() -> list[Variant]:
     for thermo, sample in ((1000, 10), (100, 100), (1000, 100), (10, 10)):
         v.append(Variant("thermo", f"thermo {thermo} sample {sample}",
                          scene={"run.thermo_every": thermo, "run.sample_every": sample}))
+    # fix selfprop/walls (the default, in base) against LAMMPS's two fix wall/gran hooke
+    v.append(Variant("walls", "fix wall/gran x2", scene={"box.wall_fix": "wall/gran"}))
     # what the deck's parts cost: diagnostics, not options
     v.append(Variant("anatomy", "no guards", drop=r"^fix\s+guard_"))
     v.append(Variant("anatomy", "periodic, no walls", scene={"box.walls": "periodic"}))

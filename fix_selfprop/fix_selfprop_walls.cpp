@@ -1,0 +1,136 @@
+/* ----------------------------------------------------------------------
+   fix ID group selfprop/walls kn KN gamman GN gammat GT [xmu MU]
+                               [x LO HI] [y LO HI]
+
+   Walls are the lines x = LO, HI and/or y = LO, HI. A disk of radius r whose
+   centre lies closer than r to a wall, overlap d = r - gap, feels along the
+   wall's inward normal n and in the plane of the wall
+
+     F_n = kn*d - m*gamman*(v.n),   F_t = -m*gammat*v_t,  |F_t| <= xmu*|F_n|,
+
+   m the disk's mass (the wall does not move). These are the laws, and with
+   xmu the Coulomb cap, of fix wall/gran hooke KN NULL GN GT XMU 1 on a disk
+   that does not rotate: the study's disks do not (run with fix nve), so the
+   rotational velocity and the torque are left out. Every wall a disk
+   overlaps acts on it. Without xmu (default) there is no cap.
+
+   Why a fix of its own: fix wall/gran is one fix per axis, and each passes
+   over every atom with the general granular machinery; here one cheap pass
+   serves both axes (docs/benchmarks.md, section 6, has the ratio).
+------------------------------------------------------------------------- */
+
+#include "fix_selfprop_walls.h"
+
+#include "atom.h"
+#include "domain.h"
+#include "error.h"
+#include "utils.h"
+
+#include <cmath>
+#include <cstring>
+
+using namespace LAMMPS_NS;
+using namespace FixConst;
+
+FixSelfPropWalls::FixSelfPropWalls(LAMMPS *lmp, int narg, char **arg) :
+    Fix(lmp, narg, arg), kn(-1.0), gamman(0.0), gammat(0.0), xmu(-1.0), axis_flag{0, 0},
+    lo{0.0, 0.0}, hi{0.0, 0.0}
+{
+  int iarg = 3;
+  while (iarg < narg) {
+    const char *key = arg[iarg];
+    if (strcmp(key, "kn") == 0 || strcmp(key, "gamman") == 0 || strcmp(key, "gammat") == 0 ||
+        strcmp(key, "xmu") == 0) {
+      if (iarg + 2 > narg) utils::missing_cmd_args(FLERR, std::string("fix selfprop/walls ") + key, error);
+      const double val = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
+      if (val < 0.0) error->all(FLERR, "Fix selfprop/walls {} must be >= 0, got {}", key, arg[iarg + 1]);
+      if (key[0] == 'k') kn = val;
+      else if (key[0] == 'x') xmu = val;
+      else if (key[5] == 'n') gamman = val;
+      else gammat = val;
+      iarg += 2;
+    } else if (strcmp(key, "x") == 0 || strcmp(key, "y") == 0) {
+      if (iarg + 3 > narg) utils::missing_cmd_args(FLERR, std::string("fix selfprop/walls ") + key, error);
+      const int d = key[0] == 'x' ? 0 : 1;
+      axis_flag[d] = 1;
+      lo[d] = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
+      hi[d] = utils::numeric(FLERR, arg[iarg + 2], false, lmp);
+      if (hi[d] <= lo[d])
+        error->all(FLERR, "Fix selfprop/walls {} needs LO < HI, got {} {}", key, arg[iarg + 1], arg[iarg + 2]);
+      iarg += 3;
+    } else {
+      error->all(FLERR, "Unknown fix selfprop/walls keyword: {} (known: kn, gamman, gammat, xmu, x, y)", key);
+    }
+  }
+  if (kn < 0.0) error->all(FLERR, "Fix selfprop/walls needs the kn keyword");
+  if (!axis_flag[0] && !axis_flag[1]) error->all(FLERR, "Fix selfprop/walls needs x LO HI and/or y LO HI");
+  if (!atom->radius_flag) error->all(FLERR, "Fix selfprop/walls requires atom attribute radius");
+}
+
+int FixSelfPropWalls::setmask()
+{
+  int mask = 0;
+  mask |= POST_FORCE;
+  return mask;
+}
+
+void FixSelfPropWalls::init()
+{
+  if (!atom->rmass_flag && atom->mass == nullptr)
+    error->all(FLERR, "Fix selfprop/walls needs per-atom or per-type masses");
+  for (int d = 0; d < 2; d++)
+    if (axis_flag[d] && domain->periodicity[d])
+      error->all(FLERR, "Fix selfprop/walls {} walls need a non-periodic {} boundary", "xy"[d], "xy"[d]);
+}
+
+void FixSelfPropWalls::setup(int vflag)
+{
+  post_force(vflag);
+}
+
+void FixSelfPropWalls::post_force(int /*vflag*/)
+{
+  double **x = atom->x;
+  double **v = atom->v;
+  double **f = atom->f;
+  const double *radius = atom->radius;
+  const double *rmass = atom->rmass;
+  const double *mass = atom->mass;
+  const int *type = atom->type;
+  const int *mask = atom->mask;
+  const int nlocal = atom->nlocal;
+
+  for (int i = 0; i < nlocal; i++) {
+    const double r = radius[i];
+    for (int d = 0; d < 2; d++) {
+      if (!axis_flag[d]) continue;
+      const double xi = x[i][d];
+      // most disks touch no wall: two comparisons each before anything else
+      if (xi - lo[d] >= r && hi[d] - xi >= r) continue;
+      if (!(mask[i] & groupbit)) continue;
+      const int t = 1 - d;    // the in-plane tangential axis (z carries no motion in 2D)
+      const double m = rmass ? rmass[i] : mass[type[i]];
+      for (int side = 0; side < 2; side++) {
+        const double gap = side == 0 ? xi - lo[d] : hi[d] - xi;
+        if (gap >= r) continue;
+        const double nsign = side == 0 ? 1.0 : -1.0;    // inward normal, +-e_d
+        const double vn = nsign * v[i][d];
+        const double fn = kn * (r - gap) - m * gamman * vn;
+        double ft_t = -m * gammat * v[i][t];
+        double ft_z = -m * gammat * v[i][2];
+        if (xmu >= 0.0) {
+          const double fs = sqrt(ft_t * ft_t + ft_z * ft_z);
+          const double cap = xmu * fabs(fn);
+          if (fs > cap) {
+            const double scale = cap / fs;
+            ft_t *= scale;
+            ft_z *= scale;
+          }
+        }
+        f[i][d] += nsign * fn;
+        f[i][t] += ft_t;
+        f[i][2] += ft_z;
+      }
+    }
+  }
+}
