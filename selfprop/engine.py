@@ -4,6 +4,7 @@ the Python ``lammps`` module in-process; reading thermo output back.
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import os
 import shutil
@@ -122,25 +123,21 @@ def parse_log(path: str | Path) -> pd.DataFrame:
 
 def parse_log_text(text: str, source: str = "log") -> pd.DataFrame:
     """:func:`parse_log` on the text of a log (or of one part of it)."""
-    lines = text.splitlines()
-    blocks: list[pd.DataFrame] = []
+    blocks: list[tuple[list[str], list[list[float]]]] = []
     header: list[str] | None = None
     rows: list[list[float]] = []
-
-    def flush() -> None:
-        if header and rows:
-            blocks.append(pd.DataFrame(rows, columns=header))
-
-    for line in lines:
+    for line in text.splitlines():
         parts = line.split()
         if parts and parts[0] == "Step" and len(parts) > 1:
-            flush()
+            if header and rows:
+                blocks.append((header, rows))
             header, rows = parts, []
             continue
         if header is None:
             continue
         if line.startswith("Loop time"):
-            flush()
+            if rows:
+                blocks.append((header, rows))
             header, rows = None, []
             continue
         if len(parts) != len(header):
@@ -149,13 +146,27 @@ def parse_log_text(text: str, source: str = "log") -> pd.DataFrame:
             rows.append([float(x) for x in parts])
         except ValueError:
             continue
-    flush()
+    if header and rows:
+        blocks.append((header, rows))
     if not blocks:
         raise RunError(f"no thermo output in {source}")
-    df = pd.concat(blocks, ignore_index=True)
-    df = df.rename(columns=THERMO_COLUMNS)
+    if all(h == blocks[0][0] for h, _ in blocks):
+        # one thermo_style throughout (every selfprop deck): one array, no pandas concat,
+        # which is most of the cost of a sweep step's parsing
+        cols = [THERMO_COLUMNS.get(h, h) for h in blocks[0][0]]
+        arr = np.array([r for _, rs in blocks for r in rs], dtype=np.float64)
+        if "step" in cols:
+            # keep the last of rows repeated at the boundary of two runs, in its place
+            step = arr[:, cols.index("step")]
+            _, first_in_reversed = np.unique(step[::-1], return_index=True)
+            arr = arr[np.sort(len(step) - 1 - first_in_reversed)]
+        df = pd.DataFrame(arr, columns=cols)
+    else:
+        df = pd.concat([pd.DataFrame(rs, columns=h) for h, rs in blocks], ignore_index=True)
+        df = df.rename(columns=THERMO_COLUMNS)
+        if "step" in df:
+            df = df.drop_duplicates(subset="step", keep="last").reset_index(drop=True)
     if "step" in df:
-        df = df.drop_duplicates(subset="step", keep="last").reset_index(drop=True)
         df["step"] = df["step"].astype(np.int64)
     return df
 
@@ -188,27 +199,65 @@ def open_lammps(log: str | Path | None = None, screen: bool = False) -> Any:
     return lammps.lammps(cmdargs=args)
 
 
+#: the instance a process keeps for run_inprocess(reuse=True), and whether it is clean
+_SHARED: Any = None
+
+
+def _shared_instance() -> Any:
+    """This process's kept instance, cleared (``clear`` keeps the plugin loaded)."""
+    global _SHARED
+    if _SHARED is None:
+        _SHARED = open_lammps()
+        atexit.register(_drop_shared)
+    else:
+        _SHARED.command("clear")
+    return _SHARED
+
+
+def _drop_shared() -> None:
+    global _SHARED
+    if _SHARED is not None:
+        _SHARED.close()
+        _SHARED = None
+
+
 def run_inprocess(directory: Path, deck: str = "in.lmp", *, log: str | None = "log.lammps",
-                  callback: Any = None) -> None:
+                  callback: Any = None, reuse: bool = False) -> None:
     """Run a deck through the Python module; ``callback(lmp)`` is called before the run
-    commands, e.g. to attach a fix external callback. ``log=None``: the deck opens its log."""
+    commands, e.g. to attach a fix external callback. ``log=None``: the deck opens its log.
+
+    ``reuse``: run in the process's kept instance after a ``clear`` instead of a new one
+    (sweeps: it saves the instance start, a tenth of a short step's overhead). ``clear``
+    restores every default, so the run is the same bit for bit; after a failure the
+    instance is closed and the next run starts a new one."""
     text = (directory / deck).read_text()
     cwd = os.getcwd()
     os.chdir(directory)
     lmp = None
     try:
-        lmp = open_lammps(log=log)
+        if reuse:
+            lmp = _shared_instance()
+            if log:
+                lmp.command(f'log "{log}"')
+        else:
+            lmp = open_lammps(log=log)
         head, run_lines = _split_run(text)
         lmp.commands_string(head)
         if callback is not None:
             callback(lmp)
         lmp.commands_string(run_lines)
     except Exception as exc:
+        if reuse:
+            _drop_shared()
+            lmp = None
         msg = lammps_error(directory / (log or LOG_NAME), str(exc))
         raise RunError(f"LAMMPS failed: {msg}", directory) from exc
     finally:
         if lmp is not None:
-            lmp.close()
+            if reuse:
+                lmp.command("log none")  # closes this run's log file
+            else:
+                lmp.close()
         os.chdir(cwd)
 
 

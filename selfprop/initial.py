@@ -375,9 +375,10 @@ def write_data_file(path: Path, state: State, params: LammpsParams, title: str) 
     ]
     d = params.diameter
     rho = params.density
-    lines += [
-        f"{i + 1} 1 {d:.17g} {rho:.17g} {x:.17g} {y:.17g} 0" for i, (x, y) in enumerate(state.positions)
-    ]
+    # Python floats, not NumPy scalars: formatting those is ten times slower (a fresh
+    # sweep step's data file went from 3.3 to 0.4 ms at 400 disks)
+    head = f"1 {d:.17g} {rho:.17g}"
+    lines += [f"{i} {head} {x:.17g} {y:.17g} 0" for i, (x, y) in enumerate(np.asarray(state.positions).tolist(), 1)]
     lines += ["", "Velocities", ""]
-    lines += [f"{i + 1} {vx:.17g} {vy:.17g} 0 0 0 0" for i, (vx, vy) in enumerate(state.velocities)]
+    lines += [f"{i} {vx:.17g} {vy:.17g} 0 0 0 0" for i, (vx, vy) in enumerate(np.asarray(state.velocities).tolist(), 1)]
     write_text(path, "\n".join(lines) + "\n")

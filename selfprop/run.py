@@ -115,9 +115,10 @@ def summarize(df: pd.DataFrame, scene: Scene) -> dict[str, Any]:
     return out
 
 
-def write_tables(df: pd.DataFrame, directory: Path) -> None:
-    """thermo.parquet and thermo.csv, each written atomically."""
-    for name in ("thermo.parquet", "thermo.csv"):
+def write_tables(df: pd.DataFrame, directory: Path, *, csv: bool = True) -> None:
+    """thermo.parquet and (for people and spreadsheets) thermo.csv, each written atomically.
+    Sweep steps write the parquet table only: the CSV cost 1.5 % of a short step."""
+    for name in THERMO_TABLES if csv else THERMO_TABLES[:1]:
         write_frame(df, directory / name)
 
 

@@ -155,14 +155,20 @@ def test_mpi(tmp_path: Path) -> None:
 
 def test_sweep_throughput_and_overhead(tmp_path: Path) -> None:
     res = bench.bench_sweep(tmp_path, repeats=1, n_gamma=2, t_equil=0.02, t_measure=0.03,
-                            grid={"drive.a": [1.0, 5.0]}, overhead_n=50, overhead_steps=200, overhead_repeats=1)
+                            grid={"drive.a": [1.0, 5.0]}, quick_sweeps=("snapshots",), overhead_n=50,
+                            overhead_steps=200, overhead_repeats=1)
     rows = res["rows"]
     assert [r["workers"] for r in rows] == [1, 2]
     assert all(r["runs"] == 6 and finite_positive(r["runs_per_min"]) for r in rows)
+    # the quick reproduction's two snapshot runs, one chain each
+    sample = res["quick_sample"]["rows"]
+    assert [(r["workers"], r["chains"], r["runs"]) for r in sample] == [(1, 2, 2), (2, 2, 2)]
     ov = res["overhead"]
     assert ov["steps"] == 200 and finite_positive(ov["loop_s"])
     assert math.isfinite(ov["overhead_fresh_frac"]) and math.isfinite(ov["overhead_continued_frac"])
-    assert set(ov["pieces_s"]) >= {"render_deck", "data_file", "instance_start", "process_start_lmp", "post_thermo_csv"}
+    assert set(ov["pieces_s"]) >= {"render_deck", "data_file", "instance_start", "instance_clear", "process_start_lmp",
+                                   "post_thermo_csv"}
+    assert 0 < ov["startup_continued_frac"] < ov["startup_fresh_frac"] and ov["output_frac"] > 0
     assert "per-run overhead" in bench.format_result(res)
 
 

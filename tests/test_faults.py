@@ -449,7 +449,7 @@ def test_a_sweep_goes_on_and_lists_its_failures(tmp_path: Path, capsys: pytest.C
     assert len(info["failures"]) == 2
     for f in info["failures"]:
         d = Path(f["dir"])
-        assert (d / FAILED).exists() and (d / "log.lammps").exists() and (d / "thermo.csv").exists()
+        assert (d / FAILED).exists() and (d / "log.lammps").exists() and (d / "thermo.parquet").exists()
         assert not (d / SUMMARY).exists()
     # the good chain ran all its steps (up 100, 150, down 100); the others, theirs up to the failure
     table = selfprop.workflows.sweep.summary_table(tmp_path / "sw")

@@ -737,6 +737,11 @@ def run_overhead(workdir: Path, *, n: int = 400, steps: int = 10_000, repeats: i
     def instance() -> None:
         open_lammps().close()
 
+    kept = open_lammps()
+
+    def instance_clear() -> None:  # what a sweep worker does between steps
+        kept.command("clear")
+
     def setup_only(restart: bool) -> float:
         """LAMMPS's read_data (or read_restart), init, setup and write_restart: a run of
         0 steps in process, less the instance start; deck and data file written first."""
@@ -769,6 +774,7 @@ def run_overhead(workdir: Path, *, n: int = 400, steps: int = 10_000, repeats: i
                             repeats),
         "physics_version_hash": _timed(physics_version, repeats),
         "instance_start": _timed(instance, repeats),
+        "instance_clear": _timed(instance_clear, repeats),
         "lammps_setup_fresh": setup_only(False),
         "lammps_setup_restart": setup_only(True),
         "post_parse_log": _timed(lambda: parse_log(log_path), repeats),
@@ -778,15 +784,22 @@ def run_overhead(workdir: Path, *, n: int = 400, steps: int = 10_000, repeats: i
         "process_start_lmp": _timed(process, repeats),
         "process_start_lmp_binary": _timed(binary, repeats),
     }
+    kept.close()
     for k in ("lammps_setup_fresh", "lammps_setup_restart"):
         pieces[k] -= pieces["instance_start"]
     loop = median(fresh_loop)
+    # the issue's overhead (rendering, data file, process start, continuation) and the rest
+    start_fresh = pieces["render_deck"] + pieces["data_file"] + pieces["instance_clear"] + pieces["lammps_setup_fresh"]
+    start_cont = pieces["render_deck"] + pieces["instance_clear"] + pieces["lammps_setup_restart"]
+    output = pieces["post_parse_log"] + pieces["post_thermo_parquet"] + pieces["post_summarize"]
     ovf = median(t - lp for t, lp in zip(fresh_total, fresh_loop, strict=True))
     ovc = median(t - lp for t, lp in zip(cont_total, cont_loop, strict=True))
     return {
         "N": n, "steps": n_steps, "loop_s": loop, "loop_cont_s": median(cont_loop),
         "overhead_fresh_s": ovf, "overhead_continued_s": ovc,
         "overhead_fresh_frac": ovf / loop, "overhead_continued_frac": ovc / median(cont_loop),
+        "startup_fresh_frac": start_fresh / loop, "startup_continued_frac": start_cont / loop,
+        "output_frac": output / loop,
         "pieces_s": pieces,
     }
 
@@ -831,25 +844,21 @@ def _render_cached(scene: Scene, params: Any, repeats: int) -> float:
         deck_mod.environment = original
 
 
-def bench_sweep(workdir: Path, *, workers: Sequence[int] = (1, 2), repeats: int = 2, n_gamma: int = 3,
-                t_equil: float = 10.0, t_measure: float = 10.0, grid: dict[str, list[Any]] | None = None,
-                overhead_n: int = 400, overhead_steps: int = 10_000, overhead_repeats: int = 5) -> dict[str, Any]:
-    """Runs per minute of whole sweeps (the chains of :func:`sweep_spec`) with 1 and 2
-    workers, interleaved; the per-run overhead inside those sweeps and against a
-    400-disk, 10^4-step run (:func:`run_overhead`)."""
-    from selfprop.workflows.sweep import build_chains, execute_chains
+def _throughput(workdir: Path, make_chains: Callable[[Path], list[Any]], workers: Sequence[int],
+                repeats: int) -> list[dict[str, Any]]:
+    """Wall time of execute_chains with each worker count (interleaved, the order reversed
+    every other repetition) and the LAMMPS loop time inside, one row per worker count."""
+    from selfprop.workflows.sweep import execute_chains
 
-    res = _start("sweep")
-    spec = sweep_spec(n_gamma, t_equil, t_measure, grid)
     walls: dict[int, list[float]] = {w: [] for w in workers}
     loops: dict[int, list[float]] = {w: [] for w in workers}
     n_runs = 0
     for rep in range(repeats):
         order = list(workers) if rep % 2 == 0 else list(reversed(workers))
         for w in order:
-            root = workdir / "sweep" / f"w{w}-r{rep}"
+            root = workdir / f"w{w}-r{rep}"
             shutil.rmtree(root, ignore_errors=True)
-            chains = build_chains(spec, root)
+            chains = make_chains(root)
             t0 = time.perf_counter()
             results = execute_chains(chains, force=True, workers=w, progress=False)
             walls[w].append(time.perf_counter() - t0)
@@ -864,7 +873,7 @@ def bench_sweep(workdir: Path, *, workers: Sequence[int] = (1, 2), repeats: int 
     for w in workers:
         wall = median(walls[w])
         rows.append({
-            "workers": w, "runs": n_runs, "wall_s": wall, "runs_per_min": 60.0 * n_runs / wall,
+            "workers": w, "chains": len(chains), "runs": n_runs, "wall_s": wall, "runs_per_min": 60.0 * n_runs / wall,
             "loop_s_total": median(loops[w]),
             # the part of each worker's time that is not LAMMPS's loop
             "overhead_frac": median(wl * w / lp - 1.0 for wl, lp in zip(walls[w], loops[w], strict=True)),
@@ -876,9 +885,46 @@ def bench_sweep(workdir: Path, *, workers: Sequence[int] = (1, 2), repeats: int 
         # what the speedup would be had the w runs not slowed each other down: an upper
         # estimate for a machine with w free cores (shared caches still cost something)
         rows[-1]["speedup_est_free_cores"] = rows[-1]["speedup"] * rows[-1]["loop_inflation"]
-    res["rows"] = rows
+    return rows
+
+
+#: the quick reproduction's sweeps that the throughput sample takes (all of their chains):
+#: a third of its work, with both its long chains (hysteresis, stiffness) and its many
+#: short ones (state)
+QUICK_SAMPLE = ("hysteresis", "state", "stiffness")
+
+
+def quick_sample_chains(root: Path, sweeps: Sequence[str] = QUICK_SAMPLE) -> list[Any]:
+    """The unique chains of the named sweeps of the quick reproduction, under root."""
+    from selfprop.workflows.reproduce import make_plan
+    from selfprop.workflows.sweep import build_chains
+
+    plan = make_plan("quick")
+    chains = [c for name in sweeps for c in build_chains(plan.sweeps[name], root / name)]
+    return list({c.identity: c for c in chains}.values())
+
+
+def bench_sweep(workdir: Path, *, workers: Sequence[int] = (1, 2), repeats: int = 2, n_gamma: int = 3,
+                t_equil: float = 10.0, t_measure: float = 10.0, grid: dict[str, list[Any]] | None = None,
+                quick_sweeps: Sequence[str] = QUICK_SAMPLE, quick_repeats: int = 1,
+                overhead_n: int = 400, overhead_steps: int = 10_000, overhead_repeats: int = 5) -> dict[str, Any]:
+    """Runs per minute with 1 and 2 workers, interleaved: of small sweeps (the chains of
+    :func:`sweep_spec`: the pool's fixed cost shows) and of a sample of the quick
+    reproduction itself (``quick_sweeps``; none: skipped); the per-run overhead against
+    a 400-disk, 10^4-step run (:func:`run_overhead`)."""
+    from selfprop.workflows.sweep import build_chains
+
+    res = _start("sweep")
+    spec = sweep_spec(n_gamma, t_equil, t_measure, grid)
+    res["rows"] = _throughput(workdir / "sweep", lambda root: build_chains(spec, root), workers, repeats)
     res["chain"] = {"gammas": spec.sequence(), "grid": spec.grid, "t_equil": t_equil, "t_measure": t_measure,
                     "N": scene_from_dict(spec.base).N}
+    if quick_sweeps:
+        res["quick_sample"] = {
+            "sweeps": list(quick_sweeps),
+            "rows": _throughput(workdir / "quick-sample", lambda root: quick_sample_chains(root, quick_sweeps),
+                                workers, quick_repeats),
+        }
     res["overhead"] = run_overhead(workdir, n=overhead_n, steps=overhead_steps, repeats=overhead_repeats)
     return _finish(res)
 
@@ -1050,7 +1096,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "drivers": {"sizes": (400,), "repeats": 1, "disk_steps": 1e6, "kernel_disk_steps": 1e6, "alt_rounds": 2},
         "scaling": {"sizes": (1_000, 10_000), "repeats": 1, "disk_steps": 2e6, "min_steps": 100},
         "mpi": {"sizes": (10_000,), "repeats": 1, "disk_steps": 2e6},
-        "sweep": {"repeats": 1, "n_gamma": 2, "t_equil": 0.3, "t_measure": 0.3, "overhead_repeats": 2},
+        "sweep": {"repeats": 1, "n_gamma": 2, "t_equil": 0.3, "t_measure": 0.3, "overhead_repeats": 2,
+                  "quick_sweeps": ("snapshots",)},
         "rsa": {"sizes": (10_000,), "repeats": 1},
         "tuning": {"sizes": (400,), "repeats": 1, "disk_steps": 1e6, "segment_disk_steps": 4e5, "rounds": 2},
     },
@@ -1154,14 +1201,22 @@ def format_result(res: dict[str, Any]) -> str:
         out.append(f"chains: {len(res['chain']['grid'])} grid axes {res['chain']['grid']}, N = {res['chain']['N']}, "
                    f"{len(res['chain']['gammas'])} steps each, t_equil = {res['chain']['t_equil']}, "
                    f"t_measure = {res['chain']['t_measure']}")
-        out.append(table(rows, ["workers", "runs", "wall_s", "runs_per_min", "loop_s_total", "loop_inflation",
-                                "overhead_frac", "speedup", "speedup_est_free_cores"]))
+        cols = ["workers", "chains", "runs", "wall_s", "runs_per_min", "loop_s_total", "loop_inflation",
+                "overhead_frac", "speedup", "speedup_est_free_cores"]
+        out.append(table(rows, cols))
+        if "quick_sample" in res:
+            names = ", ".join(res["quick_sample"]["sweeps"])
+            out.append(f"the quick reproduction's sweeps {names} (all their chains):")
+            out.append(table(res["quick_sample"]["rows"], cols))
         out.append(f"(target: speedup >= {TARGETS['sweep_speedup']} with 2 workers)")
         ov = res["overhead"]
         out.append(f"per-run overhead, N = {ov['N']}, {ov['steps']} steps (loop {ov['loop_s']:.3f} s): fresh "
                    f"{ov['overhead_fresh_s']:.3f} s = {ov['overhead_fresh_frac']:.1%}, continued "
                    f"{ov['overhead_continued_s']:.3f} s = {ov['overhead_continued_frac']:.1%} "
                    f"(target < {TARGETS['run_overhead']:.0%})")
+        out.append(f"of which start-up and continuation (render, data file, instance, LAMMPS set-up): fresh "
+                   f"{ov['startup_fresh_frac']:.1%}, continued {ov['startup_continued_frac']:.1%}; "
+                   f"reading the output (log, table, summary): {ov['output_frac']:.1%}")
         out.append(table([{"piece": k, "seconds": v} for k, v in ov["pieces_s"].items()], ["piece", "seconds"]))
     elif name == "rsa":
         out.append(table(rows, ["N", "C", "L", "time_s", "min_s", "repeats", "disks_per_s", "overlaps"]))

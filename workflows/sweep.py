@@ -262,18 +262,18 @@ def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: 
         if np_ranks > 1:
             run_lmp(d, np_ranks=np_ranks)
         else:
-            run_inprocess(d)
+            run_inprocess(d, reuse=True)
         df = parse_log(d / LOG_NAME)
     except RunError as exc:
         write_text(d / FAILED, str(exc) + "\n")
         try:  # the rows LAMMPS logged before it stopped
-            write_tables(parse_log(d / LOG_NAME), d)
+            write_tables(parse_log(d / LOG_NAME), d, csv=False)
         except RunError:
             pass
         raise_if_tripped(exc, d)
         raise
     wall = time.perf_counter() - t0
-    write_tables(df, d)
+    write_tables(df, d, csv=False)
     rel_df = df.copy()
     # a continued run's clock starts where the previous step stopped
     rel_df["time"] = rel_df["time"] - rel_df["time"].iloc[0]
