@@ -104,6 +104,13 @@ void ComputeSelfPropContacts::init()
   neighbor->add_request(this, NeighConst::REQ_SIZE);
 }
 
+void ComputeSelfPropContacts::setup()
+{
+  // a new run may start at the step of the last tally with other atoms (velocity, set,
+  // displace_atoms between two runs): the cached tally is stale
+  computed_step = -1;
+}
+
 void ComputeSelfPropContacts::init_list(int /*id*/, NeighList *ptr)
 {
   list = ptr;

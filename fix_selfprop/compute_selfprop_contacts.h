@@ -17,6 +17,7 @@ class ComputeSelfPropContacts : public Compute {
   ~ComputeSelfPropContacts() override;
 
   void init() override;
+  void setup() override;
   void init_list(int, class NeighList *) override;
   double compute_scalar() override;
   void compute_vector() override;

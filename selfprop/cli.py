@@ -36,10 +36,13 @@ def _load_scene(path: str) -> Scene:
 
 def _cmd_deck(args: argparse.Namespace) -> int:
     from selfprop.deck import write_deck
+    from selfprop.run import run_lock
 
     scene = _load_scene(args.scene)
     out = _writable_dir(args.output)
-    deck = write_deck(scene, out, template_dirs=_templates(args))
+    # a deck written under a running LAMMPS would replace the in.lmp and data.lmp it reads
+    with run_lock(out):
+        deck = write_deck(scene, out, template_dirs=_templates(args))
     print(f"wrote {deck.input}, {out / 'data.lmp'}, {out / 'scene.json'}  (N = {scene.N}, C = {scene.C:.4f})")
     print(f"run it by hand: cd {out} && lmp -in {deck.input.name}")
     return 0

@@ -90,12 +90,20 @@ def run_lmp(directory: Path, deck: str = "in.lmp", *, np_ranks: int = 1, log: st
         raise RunError(f"LAMMPS failed: {lammps_error(log_file, output)}", directory)
 
 
+#: how a resumed run's first log line starts (selfprop.run.RESUME_MARK)
+RESUME_MARK_PREFIX = "selfprop: resumed at step "
+
+
 def lammps_error(log: Path, fallback: str = "") -> str:
     """The last ERROR line LAMMPS wrote (and the input line that caused it).
 
-    The last, not the first: a resumed run appends to the log of the run it continues,
-    which may already hold the error that stopped an earlier attempt."""
+    Only after the last resume mark: a resumed run appends to the log of the run it
+    continues, which may hold the error that stopped an earlier attempt, and a resumed
+    run that crashed without an ERROR line must not be reported with that older one."""
     text = log.read_text(errors="replace") if log.exists() else ""
+    mark = text.rfind(RESUME_MARK_PREFIX)
+    if mark >= 0:
+        text = text[mark:]
     for source in (text, fallback):
         lines = source.splitlines()
         for i in range(len(lines) - 1, -1, -1):

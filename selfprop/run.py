@@ -40,7 +40,14 @@ import pandas as pd
 
 from selfprop.analysis.stats import mean_with_error
 from selfprop.deck import DECK_NAME, DUMP_NAME, LOG_NAME, SCENE_JSON, Deck, write_deck
-from selfprop.engine import parse_log, parse_log_text, restart_step, run_inprocess, run_lmp
+from selfprop.engine import (
+    RESUME_MARK_PREFIX,
+    parse_log,
+    parse_log_text,
+    restart_step,
+    run_inprocess,
+    run_lmp,
+)
 from selfprop.errors import RunError, SceneError, read_input
 from selfprop.files import write_frame, write_json, write_text
 from selfprop.guards import preflight, raise_if_tripped
@@ -278,7 +285,7 @@ def scene_from_json(path: str | Path, key: str = "scene file") -> Scene:
 
 
 # ------------------------------------------------------------------ resuming
-RESUME_MARK = "selfprop: resumed at step {step} from {restart}"
+RESUME_MARK = RESUME_MARK_PREFIX + "{step} from {restart}"
 _MARK = re.compile(r"^selfprop: resumed at step (\d+) from (\S+)[ \t]*$", re.MULTILINE)
 
 

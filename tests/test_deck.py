@@ -201,6 +201,13 @@ def test_no_tangential_term_when_gamma_s_is_zero() -> None:
     assert "gammat 0.0" in lines_with(off, "selfprop/contacts")[0]
 
 
+def test_header_says_how_to_run_the_deck() -> None:
+    assert "# run by hand: lmp -in in.lmp" in render()
+    callback = render(drive__driver="python_callback")
+    assert "lmp -in in.lmp" not in callback and "# runs in process only (selfprop run)" in callback
+    assert "# run by hand: lmp -in in.lmp" in render(drive__driver="python_callback", drive__a=0.0)
+
+
 def test_gear3_or_nve() -> None:
     assert "fix             integrate all nve" in render()
     g = render(run__integrator="gear3")

@@ -515,6 +515,25 @@ run             0
     assert vec[6] == pytest.approx(d_small / 0.25, rel=1e-12)
 
 
+def test_contacts_compute_is_fresh_after_velocities_change_between_runs(lmp_instance: Any) -> None:
+    """Two runs at the same step with other velocities in between (a hand-edited deck's
+    velocity ... ; run 0): the second tally uses the new velocities, not the cached one."""
+    lmp, kn, gn = lmp_instance, 1.0e5, 3.0
+    lmp.commands_string(head(L=10.0))
+    add_disks(lmp, [{"x": (3.0, 5.0), "v": (1.0, 0.0)}, {"x": (3.99, 5.0), "v": (-1.0, 0.0)}])
+    lmp.commands_string(f"""
+pair_style      gran/hooke {kn!r} NULL {2 * gn!r} 0 10000.0 0
+pair_coeff      * *
+compute         cont all selfprop/contacts kn {kn!r} gamman {gn!r} gammat 0
+thermo_style    custom step c_cont[3]
+run             0
+""")
+    before = float(lmp.numpy.extract_compute("cont", LMP_STYLE_GLOBAL, LMP_TYPE_VECTOR)[2])
+    assert before == pytest.approx(0.5 * gn * 2.0**2, rel=1e-12)
+    lmp.commands_string("velocity all set 0.0 0.0 0.0\nrun 0")
+    assert float(lmp.numpy.extract_compute("cont", LMP_STYLE_GLOBAL, LMP_TYPE_VECTOR)[2]) == 0.0
+
+
 def test_contacts_compute_counts_nothing_without_overlap(lmp_instance: Any) -> None:
     lmp = lmp_instance
     lmp.commands_string(head(L=10.0, boundary="f f p"))

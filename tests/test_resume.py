@@ -25,8 +25,8 @@ import pandas as pd
 import pytest
 
 from selfprop import cli
-from selfprop.engine import parse_log
-from selfprop.run import SUMMARY, merged_thermo, resume_deck, truncate_dump
+from selfprop.engine import lammps_error, parse_log
+from selfprop.run import RESUME_MARK, SUMMARY, merged_thermo, resume_deck, truncate_dump
 
 SELFPROP = str(Path(sys.executable).parent / "selfprop")
 
@@ -181,13 +181,15 @@ def test_resume_is_refused_while_the_run_is_alive(scenes: Path, capsys: pytest.C
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a running selfprop (or its LAMMPS) holds it
         assert cli.main(["run", "--resume", str(out)]) == 2
         assert cli.main(["run", str(scenes / "long.toml"), "-o", str(out)]) == 2
+        deck_before = (out / "in.lmp").read_bytes()
+        assert cli.main(["deck", str(scenes / "long.toml"), "-o", str(out)]) == 2
+        assert (out / "in.lmp").read_bytes() == deck_before  # the running deck is left alone
     finally:
         os.close(fd)
     err = capsys.readouterr().err.splitlines()
-    assert err == [f"selfprop: error: --resume = '{out}': is in use by another selfprop run (or its LAMMPS); "
-                   "wait until it ends, or choose another directory",
-                   f"selfprop: error: -o = '{out}': is in use by another selfprop run (or its LAMMPS); "
-                   "wait until it ends, or choose another directory"]
+    busy = "is in use by another selfprop run (or its LAMMPS); wait until it ends, or choose another directory"
+    assert err == [f"selfprop: error: --resume = '{out}': {busy}", f"selfprop: error: -o = '{out}': {busy}",
+                   f"selfprop: error: -o = '{out}': {busy}"]
 
 
 # ------------------------------------------------------------ the pieces, by hand
@@ -315,3 +317,18 @@ def test_killed_sweep_reuses_completed_runs(tmp_path: Path) -> None:
     a, b = (pd.read_parquet(d / "sweep.parquet") for d in (tmp_path / "ref", out))
     pd.testing.assert_frame_equal(cols(a), cols(b))
     assert np.all(b.groupby("chain")["index"].apply(list).map(lambda x: x == [0, 1, 2]))
+
+
+def test_error_of_a_resumed_run_is_its_own(tmp_path: Path) -> None:
+    """A resumed run appends to the log that may hold the ERROR of an earlier attempt:
+    the message reported is the one after the last resume mark, or the fallback."""
+    log = tmp_path / "log.lammps"
+    old = "ERROR: Fix halt condition for fix-id guard_overlap met on step 500 with value 0.3\n"
+    mark = RESUME_MARK.format(step=400, restart="restart.a")
+    log.write_text(f"Step E\n400 1.0\n{old}{mark}\nStep E\n400 1.0\n")
+    assert lammps_error(log, "Segmentation fault") == "Segmentation fault"
+    log.write_text(log.read_text() + "ERROR: Lost atoms: original 129 current 128\nLast input line: run 900 upto\n")
+    assert lammps_error(log) == "ERROR: Lost atoms: original 129 current 128 Last input line: run 900 upto"
+    # a log never resumed: its last error
+    (tmp_path / "plain.lammps").write_text(old)
+    assert lammps_error(tmp_path / "plain.lammps") == old.strip()
