@@ -15,8 +15,13 @@
    overlaps acts on it. Without xmu (default) there is no cap.
 
    Why a fix of its own: fix wall/gran is one fix per axis, and each passes
-   over every atom with the general granular machinery; here one cheap pass
-   serves both axes (docs/benchmarks.md, section 6, has the ratio).
+   over every atom with the general granular machinery; here one pass serves
+   both axes, and only over the atoms that were within r + skin of a wall at
+   the last neighbour-list build: LAMMPS rebuilds before any atom has moved
+   skin/2, and atoms change their local index only at a build, so no other
+   atom can touch a wall in between (as for LAMMPS's pair lists, a setting that
+   makes dangerous builds would break that; docs/benchmarks.md, section 6, has
+   the ratios).
 ------------------------------------------------------------------------- */
 
 #include "fix_selfprop_walls.h"
@@ -24,6 +29,8 @@
 #include "atom.h"
 #include "domain.h"
 #include "error.h"
+#include "force.h"
+#include "neighbor.h"
 #include "utils.h"
 
 #include <cmath>
@@ -34,7 +41,7 @@ using namespace FixConst;
 
 FixSelfPropWalls::FixSelfPropWalls(LAMMPS *lmp, int narg, char **arg) :
     Fix(lmp, narg, arg), kn(-1.0), gamman(0.0), gammat(0.0), xmu(-1.0), axis_flag{0, 0},
-    lo{0.0, 0.0}, hi{0.0, 0.0}
+    lo{0.0, 0.0}, hi{0.0, 0.0}, near_built(-1), near_nlocal(-1), near_valid(0)
 {
   int iarg = 3;
   while (iarg < narg) {
@@ -85,7 +92,36 @@ void FixSelfPropWalls::init()
 
 void FixSelfPropWalls::setup(int vflag)
 {
+  near_valid = 0;    // atoms may have been moved or created between runs
   post_force(vflag);
+}
+
+double FixSelfPropWalls::memory_usage()
+{
+  return static_cast<double>(near.capacity() * sizeof(int));
+}
+
+void FixSelfPropWalls::choose_near()
+{
+  double **x = atom->x;
+  const double *radius = atom->radius;
+  const int *mask = atom->mask;
+  const int nlocal = atom->nlocal;
+  const double reach = neighbor->skin;
+  near.clear();
+  for (int i = 0; i < nlocal; i++) {
+    if (!(mask[i] & groupbit)) continue;
+    const double r = radius[i] + reach;
+    for (int d = 0; d < 2; d++) {
+      if (axis_flag[d] && (x[i][d] - lo[d] < r || hi[d] - x[i][d] < r)) {
+        near.push_back(i);
+        break;
+      }
+    }
+  }
+  near_built = neighbor->lastcall;
+  near_nlocal = nlocal;
+  near_valid = 1;
 }
 
 void FixSelfPropWalls::post_force(int /*vflag*/)
@@ -97,17 +133,16 @@ void FixSelfPropWalls::post_force(int /*vflag*/)
   const double *rmass = atom->rmass;
   const double *mass = atom->mass;
   const int *type = atom->type;
-  const int *mask = atom->mask;
-  const int nlocal = atom->nlocal;
+  // without a pair style LAMMPS builds no neighbour lists: look at every atom every step
+  if (!near_valid || neighbor->lastcall != near_built || atom->nlocal != near_nlocal || force->pair == nullptr)
+    choose_near();
 
-  for (int i = 0; i < nlocal; i++) {
+  for (const int i : near) {
     const double r = radius[i];
     for (int d = 0; d < 2; d++) {
       if (!axis_flag[d]) continue;
       const double xi = x[i][d];
-      // most disks touch no wall: two comparisons each before anything else
       if (xi - lo[d] >= r && hi[d] - xi >= r) continue;
-      if (!(mask[i] & groupbit)) continue;
       const int t = 1 - d;    // the in-plane tangential axis (z carries no motion in 2D)
       const double m = rmass ? rmass[i] : mass[type[i]];
       for (int side = 0; side < 2; side++) {

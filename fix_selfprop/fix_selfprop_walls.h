@@ -8,6 +8,8 @@
 
 #include "fix.h"
 
+#include <vector>
+
 namespace LAMMPS_NS {
 
 class FixSelfPropWalls : public Fix {
@@ -19,12 +21,20 @@ class FixSelfPropWalls : public Fix {
   void setup(int) override;
   void min_setup(int) override {}
   void post_force(int) override;
-  double memory_usage() override { return 0.0; }
+  double memory_usage() override;
 
  private:
   double kn, gamman, gammat, xmu;
   int axis_flag[2];    // walls normal to x and/or y
   double lo[2], hi[2];
+
+  // the local atoms that may reach a wall before the next neighbour-list build
+  std::vector<int> near;
+  bigint near_built;    // the build (neighbor->lastcall) they were chosen at
+  int near_nlocal;
+  int near_valid;
+
+  void choose_near();
 };
 
 }    // namespace LAMMPS_NS

@@ -145,6 +145,19 @@ def test_disk_hits_wall(tmp_path: Path, gamma: float, wall_fix: str) -> None:
     assert e == pytest.approx(mapping.restitution_wall(Y, gamma), abs=gamma * tr.dt + KINK)
 
 
+@pytest.mark.parametrize("wall_fix", WALL_FIXES)
+def test_disk_from_afar_bounces_off_wall(tmp_path: Path, wall_fix: str) -> None:
+    """A disk 3 units (20 skins) from the wall at speed 10: many neighbour-list builds
+    happen before it arrives, and fix selfprop/walls must have taken it into its list of
+    disks near a wall by then; it bounces with e_wall like the one that starts close."""
+    gamma = 11.0
+    tr = collide(wall_scene(gamma, gamma, gap=3.0, v=10.0, t=0.45, wall_fix=wall_fix), tmp_path)
+    assert tr.x[:, 0, 0].min() < 0.5  # it reached the wall
+    e = -tr.v[-1, 0, 0] / tr.v[0, 0, 0]
+    assert e == pytest.approx(mapping.restitution_wall(Y, gamma), abs=gamma * tr.dt + KINK)
+    assert int(tr.thermo["n_wall_contacts"].sum()) > 0
+
+
 # --------------------------------------------------------- tangential damping
 @pytest.mark.parametrize(("gamma_n", "gamma_s"), [(2.0, 2.0), (11.0, 11.0), (1.0, 11.0)])
 def test_oblique_pair_collision_damps_relative_tangential_motion(
