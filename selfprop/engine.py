@@ -207,7 +207,7 @@ def open_lammps(log: str | Path | None = None, screen: bool = False) -> Any:
     return lammps.lammps(cmdargs=args)
 
 
-#: the instance a process keeps for run_inprocess(reuse=True), and whether it is clean
+#: the instance a process keeps for run_inprocess(reuse=True)
 _SHARED: Any = None
 
 

@@ -376,7 +376,7 @@ def write_data_file(path: Path, state: State, params: LammpsParams, title: str) 
     d = params.diameter
     rho = params.density
     # Python floats, not NumPy scalars: formatting those is ten times slower (a fresh
-    # sweep step's data file went from 3.3 to 0.4 ms at 400 disks)
+    # sweep step's data file went from 3.3 to 1.0 ms at 400 disks)
     head = f"1 {d:.17g} {rho:.17g}"
     lines += [f"{i} {head} {x:.17g} {y:.17g} 0" for i, (x, y) in enumerate(np.asarray(state.positions).tolist(), 1)]
     lines += ["", "Velocities", ""]

@@ -124,7 +124,7 @@ def summarize(df: pd.DataFrame, scene: Scene) -> dict[str, Any]:
 
 def write_tables(df: pd.DataFrame, directory: Path, *, csv: bool = True) -> None:
     """thermo.parquet and (for people and spreadsheets) thermo.csv, each written atomically.
-    Sweep steps write the parquet table only: the CSV cost 1.5 % of a short step."""
+    Sweep steps write the parquet table only: the CSV cost 2 % of a 400-disk 10^4-step run."""
     for name in THERMO_TABLES if csv else THERMO_TABLES[:1]:
         write_frame(df, directory / name)
 
