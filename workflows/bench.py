@@ -597,7 +597,7 @@ def bench_drivers(workdir: Path, sizes: Sequence[int] = (400, 25_000), *, v_rms:
 
 
 # ------------------------------------------------------------- 2. scaling
-def bench_scaling(workdir: Path, sizes: Sequence[int] = (1_000, 10_000, 100_000), *, v_rms: float,
+def bench_scaling(workdir: Path, sizes: Sequence[int] = (1_000, 10_000, 30_000, 100_000), *, v_rms: float,
                   repeats: int = 2, disk_steps: float = 3e7, min_steps: int = 300,
                   large_repeats: int = 1) -> dict[str, Any]:
     """Cost per disk-step and memory per disk from 10^3 disks up (C = 0.5); sizes of
@@ -1103,7 +1103,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     },
 }
 LARGE: dict[str, dict[str, Any]] = {
-    "scaling": {"sizes": (1_000, 10_000, 100_000, 1_000_000)},
+    "scaling": {"sizes": (1_000, 10_000, 30_000, 100_000, 300_000, 1_000_000)},
     "mpi": {"sizes": (100_000, 1_000_000)},
 }
 
