@@ -20,6 +20,7 @@ def info() -> dict[str, Any]:
         version = lmp.version()
         styles = {
             "fix selfprop": lmp.has_style("fix", "selfprop"),
+            "fix selfprop/walls": lmp.has_style("fix", "selfprop/walls"),
             "fix gear3": lmp.has_style("fix", "gear3"),
             "compute selfprop/contacts": lmp.has_style("compute", "selfprop/contacts"),
         }

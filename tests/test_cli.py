@@ -102,7 +102,8 @@ def test_info(tmp_path: Path) -> None:
         assert f"{pkg}: yes" in text
     plugin = next(ln.split(": ", 1)[1] for ln in text.splitlines() if ln.startswith("plugin: "))
     assert plugin.endswith("selfpropplugin.so") and Path(plugin).is_file()
-    assert "fix selfprop: loaded" in text
+    for style in ("fix selfprop", "fix selfprop/walls", "fix gear3", "compute selfprop/contacts"):
+        assert f"{style}: loaded" in text
 
 
 BAD: dict[str, tuple[str | None, str]] = {
