@@ -217,6 +217,9 @@ def run_scene(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inproce
 
     A LAMMPS failure raises RunError (LAMMPS's message and the directory) after the
     FAILED marker and the tables of the partial log are written."""
+    if np_ranks > 1 and scene.drive.driver == "python_callback" and scene.drive.a > 0:
+        raise SceneError("--np", np_ranks, "cannot run driver = 'python_callback' (a Python callback in this "
+                         "process, one rank)", "run it with --np 1, or pick another drive.driver")
     preflight(scene)
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)

@@ -160,3 +160,9 @@ def test_bad_input_starts_no_lammps(tmp_path: Path, monkeypatch: pytest.MonkeyPa
 def test_bad_np(tmp_path: Path, gas: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["run", str(gas), "-o", str(tmp_path / "o"), "--np", "0"]) == 2
     assert capsys.readouterr().err.startswith("selfprop: error: --np = 0: must be >= 1")
+    # a Python callback drive lives in this process: one rank, refused before anything is written
+    callback = tmp_path / "callback.toml"
+    callback.write_text(gas.read_text().replace("[drive]", '[drive]\ndriver = "python_callback"'))
+    assert cli.main(["run", str(callback), "-o", str(tmp_path / "cb"), "--np", "2"]) == 2
+    assert capsys.readouterr().err.startswith("selfprop: error: --np = 2: cannot run driver = 'python_callback'")
+    assert not list((tmp_path / "cb").glob("*"))

@@ -107,6 +107,25 @@ def test_a_failing_chain_is_reported_and_the_others_finish(tmp_path: Path) -> No
     assert info["failures"][0]["dir"] == f.failed_dir
 
 
+def test_python_callback_sweeps_run_in_process(tmp_path: Path) -> None:
+    """driver = "python_callback" needs its callback in the process that runs the step:
+    its sweep gives fix selfprop's numbers (the two follow the same trajectory), one
+    rank only, refused for --np 2 before anything runs."""
+    tables = {}
+    for driver in ("selfprop", "python_callback"):
+        base = json.loads(json.dumps(BASE))
+        base["drive"]["driver"] = driver
+        res = run_sweep(sweep_from_dict(spec(base=base, grid={})), tmp_path / driver, workers=1, progress=False)
+        assert not res.failures, res.failures[0].failure if res.failures else ""
+        tables[driver] = res.table
+    np.testing.assert_allclose(tables["python_callback"]["E"], tables["selfprop"]["E"], rtol=1e-9)
+    base = json.loads(json.dumps(BASE))
+    base["drive"]["driver"] = "python_callback"
+    with pytest.raises(SceneError, match=r"--np = 2: cannot run driver = 'python_callback'"):
+        build_chains(sweep_from_dict(spec(base=base, grid={})), tmp_path / "np2", np_ranks=2)
+    assert not (tmp_path / "np2" / "chains").exists()
+
+
 def test_dask_scheduler_runs_the_same_tasks(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     s = sweep_from_dict(spec(grid={"drive.a": [1.0]}))
