@@ -71,6 +71,22 @@ def test_lmp_and_inprocess_agree_bit_for_bit(tmp_path: Path) -> None:
     pd.testing.assert_frame_equal(a, b, check_exact=True)
 
 
+def test_a_kept_instance_runs_bit_for_bit_like_a_new_one(tmp_path: Path) -> None:
+    """Sweep steps reuse one LAMMPS instance (clear between runs): after another scene ran
+    in it (other walls, integrator, drive), a deck gives the same thermo, to the bit, as in
+    a new instance; and its log holds that run only."""
+    s = scene()
+    for d in ("new", "kept", "other"):
+        write_deck(s if d != "other" else scene(**{"box.walls": "periodic", "run.integrator": "gear3",
+                                                   "drive.driver": "propel_self"}), tmp_path / d)
+    run_inprocess(tmp_path / "new")
+    run_inprocess(tmp_path / "other", reuse=True)
+    run_inprocess(tmp_path / "kept", reuse=True)
+    a, b = (parse_log(tmp_path / d / "log.lammps") for d in ("new", "kept"))
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+    assert "gear3" not in (tmp_path / "kept" / "log.lammps").read_text()
+
+
 def test_another_seed_another_trajectory(tmp_path: Path) -> None:
     run_scene(scene(), tmp_path / "a")
     run_scene(scene(**{"disks.seed": 8}), tmp_path / "b")
