@@ -196,13 +196,23 @@ def python_drive_callback(scene: Scene) -> Any:
 
 
 
+def callback_driven(scene: Scene) -> bool:
+    """Whether the scene is driven by :func:`python_drive_callback`: in this process only."""
+    return scene.drive.driver == "python_callback" and scene.drive.a > 0
+
+
+def check_ranks(scene: Scene, np_ranks: int, fix: str) -> None:
+    """Refuse, before anything is written, a rank count the scene's drive cannot run on."""
+    if np_ranks > 1 and callback_driven(scene):
+        raise SceneError("--np", np_ranks, "cannot run driver = 'python_callback' (a Python callback in this "
+                         "process, one rank)", fix)
+
+
 def execute(deck: Deck, *, np_ranks: int = 1, inprocess: bool = False, deck_name: str = DECK_NAME,
             log: str | None = LOG_NAME, pass_fds: tuple[int, ...] = ()) -> pd.DataFrame:
     """Run a written deck and return its thermo table (of the log it wrote)."""
     scene = deck.scene
-    if scene.drive.driver == "python_callback" and scene.drive.a > 0:
-        if np_ranks > 1:
-            raise RunError("driver = 'python_callback' runs in-process on one rank only", deck.directory)
+    if callback_driven(scene):  # on one rank: every caller has passed check_ranks
         run_inprocess(deck.directory, deck_name, log=log, callback=python_drive_callback(scene))
     elif inprocess:
         run_inprocess(deck.directory, deck_name, log=log)
@@ -217,9 +227,7 @@ def run_scene(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inproce
 
     A LAMMPS failure raises RunError (LAMMPS's message and the directory) after the
     FAILED marker and the tables of the partial log are written."""
-    if np_ranks > 1 and scene.drive.driver == "python_callback" and scene.drive.a > 0:
-        raise SceneError("--np", np_ranks, "cannot run driver = 'python_callback' (a Python callback in this "
-                         "process, one rank)", "run it with --np 1, or pick another drive.driver")
+    check_ranks(scene, np_ranks, "run it with --np 1, or pick another drive.driver")
     preflight(scene)
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
@@ -289,7 +297,7 @@ def scene_from_json(path: str | Path, key: str = "scene file") -> Scene:
 
 # ------------------------------------------------------------------ resuming
 RESUME_MARK = RESUME_MARK_PREFIX + "{step} from {restart}"
-_MARK = re.compile(r"^selfprop: resumed at step (\d+) from (\S+)[ \t]*$", re.MULTILINE)
+_MARK = re.compile("^" + re.escape(RESUME_MARK_PREFIX) + r"(\d+) from (\S+)[ \t]*$", re.MULTILINE)
 
 
 def latest_restart(directory: Path) -> tuple[Path, int] | None:
@@ -423,6 +431,7 @@ def resume_run(directory: str | Path, *, np_ranks: int = 1, inprocess: bool = Fa
     if "continues_from" in scene_of(d):
         raise SceneError(key, str(d), "is a step of a sweep", "resume sweeps by running selfprop sweep again")
     scene = scene_from_json(d / SCENE_JSON, key)
+    check_ranks(scene, np_ranks, "resume it with --np 1")
     with run_lock(d, key) as lock:
         done = load_summary(d)
         if done is not None and done.get("identity") == scene.identity():

@@ -192,6 +192,23 @@ def test_resume_is_refused_while_the_run_is_alive(scenes: Path, capsys: pytest.C
                    f"selfprop: error: -o = '{out}': {busy}"]
 
 
+def test_resume_of_a_callback_driven_run_refuses_two_ranks(scenes: Path, tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """The python_callback drive runs in this process only: --np 2 is refused before the
+    run directory is touched (no FAILED marker, no resume deck)."""
+    out = tmp_path / "callback"
+    shutil.copytree(scenes / "full-plain", out)
+    info = json.loads((out / "scene.json").read_text())
+    info["scene"]["drive"]["driver"] = "python_callback"
+    (out / "scene.json").write_text(json.dumps(info))
+    before = sorted(p.name for p in out.iterdir())
+    assert cli.main(["run", "--resume", str(out), "--np", "2"]) == 2
+    assert capsys.readouterr().err.startswith(
+        "selfprop: error: --np = 2: cannot run driver = 'python_callback' (a Python callback in this process, "
+        "one rank); resume it with --np 1")
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
 # ------------------------------------------------------------ the pieces, by hand
 def test_resume_deck() -> None:
     deck = "\n".join([

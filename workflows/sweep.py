@@ -48,7 +48,15 @@ from selfprop.files import write_frame, write_json, write_text
 from selfprop.guards import preflight, raise_if_tripped
 from selfprop.initial import make_state, write_data_file
 from selfprop.mapping import to_lammps
-from selfprop.run import FAILED, SUMMARY, python_drive_callback, summarize, write_tables
+from selfprop.run import (
+    FAILED,
+    SUMMARY,
+    callback_driven,
+    check_ranks,
+    python_drive_callback,
+    summarize,
+    write_tables,
+)
 from selfprop.scene import Scene, load_scene, scene_from_dict, set_dotted
 
 RESTART_NAME = "restart.end"
@@ -203,10 +211,6 @@ class Chain:
     np_ranks: int = 1
 
 
-def _callback_driven(scene: Scene) -> bool:
-    return scene.drive.driver == "python_callback" and scene.drive.a > 0
-
-
 def build_chains(spec: SweepSpec, root: Path, np_ranks: int = 1) -> list[Chain]:
     """Every scene of the sweep, validated before anything runs."""
     version = physics_version()
@@ -236,9 +240,8 @@ def build_chains(spec: SweepSpec, root: Path, np_ranks: int = 1) -> list[Chain]:
                  for i, ((direction, value), scene) in enumerate(zip(seq, scenes, strict=True))]
         # the first step starts from the initial state: check it as selfprop run would
         preflight(steps[0].scene)
-        if np_ranks > 1 and any(_callback_driven(st.scene) for st in steps):
-            raise SceneError("--np", np_ranks, "cannot run driver = 'python_callback' (a Python callback in "
-                             "this process, one rank)", "run this sweep with --np 1, or pick another drive.driver")
+        for st in steps:
+            check_ranks(st.scene, np_ranks, "run this sweep with --np 1, or pick another drive.driver")
         chains.append(Chain(cid, point, steps, root / "chains" / cid, np_ranks))
     return chains
 
@@ -269,7 +272,7 @@ def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: 
         if np_ranks > 1:
             run_lmp(d, np_ranks=np_ranks)
         else:
-            callback = python_drive_callback(scene) if _callback_driven(scene) else None
+            callback = python_drive_callback(scene) if callback_driven(scene) else None
             run_inprocess(d, reuse=True, callback=callback)
         df = parse_log(d / LOG_NAME)
     except RunError as exc:
