@@ -129,6 +129,10 @@ def parse_log(path: str | Path) -> pd.DataFrame:
     return parse_log_text(text, str(p))
 
 
+def _column_names(header: list[str]) -> list[str]:
+    return [THERMO_COLUMNS.get(h, h) for h in header]
+
+
 def parse_log_text(text: str, source: str = "log") -> pd.DataFrame:
     """:func:`parse_log` on the text of a log (or of one part of it)."""
     blocks: list[tuple[list[str], list[list[float]]]] = []
@@ -161,20 +165,15 @@ def parse_log_text(text: str, source: str = "log") -> pd.DataFrame:
     if all(h == blocks[0][0] for h, _ in blocks):
         # one thermo_style throughout (every selfprop deck): one array, no pandas concat,
         # which is most of the cost of a sweep step's parsing
-        cols = [THERMO_COLUMNS.get(h, h) for h in blocks[0][0]]
         arr = np.array([r for _, rs in blocks for r in rs], dtype=np.float64)
-        if "step" in cols:
-            # keep the last of rows repeated at the boundary of two runs, in its place
-            step = arr[:, cols.index("step")]
-            _, first_in_reversed = np.unique(step[::-1], return_index=True)
-            arr = arr[np.sort(len(step) - 1 - first_in_reversed)]
-        df = pd.DataFrame(arr, columns=cols)
+        df = pd.DataFrame(arr, columns=_column_names(blocks[0][0]))
     else:
-        df = pd.concat([pd.DataFrame(rs, columns=h) for h, rs in blocks], ignore_index=True)
-        df = df.rename(columns=THERMO_COLUMNS)
-        if "step" in df:
-            df = df.drop_duplicates(subset="step", keep="last").reset_index(drop=True)
+        df = pd.concat([pd.DataFrame(rs, columns=_column_names(h)) for h, rs in blocks], ignore_index=True)
     if "step" in df:
+        # keep the last of rows repeated at the boundary of two runs, in its place
+        step = df["step"].to_numpy()
+        _, first_in_reversed = np.unique(step[::-1], return_index=True)
+        df = df.iloc[np.sort(len(step) - 1 - first_in_reversed)].reset_index(drop=True)
         df["step"] = df["step"].astype(np.int64)
     return df
 
