@@ -39,9 +39,12 @@
 using namespace LAMMPS_NS;
 using namespace FixConst;
 
+// no neighbor->lastcall (a timestep, or -1 before the first build) has this value
+static constexpr bigint STALE = -2;
+
 FixSelfPropWalls::FixSelfPropWalls(LAMMPS *lmp, int narg, char **arg) :
     Fix(lmp, narg, arg), kn(-1.0), gamman(0.0), gammat(0.0), xmu(-1.0), axis_flag{0, 0},
-    lo{0.0, 0.0}, hi{0.0, 0.0}, near_built(-1), near_nlocal(-1), near_valid(0)
+    lo{0.0, 0.0}, hi{0.0, 0.0}, near_built(STALE), near_nlocal(-1)
 {
   int iarg = 3;
   while (iarg < narg) {
@@ -92,7 +95,7 @@ void FixSelfPropWalls::init()
 
 void FixSelfPropWalls::setup(int vflag)
 {
-  near_valid = 0;    // atoms may have been moved or created between runs
+  near_built = STALE;    // atoms may have been moved or created between runs
   post_force(vflag);
 }
 
@@ -121,7 +124,6 @@ void FixSelfPropWalls::choose_near()
   }
   near_built = neighbor->lastcall;
   near_nlocal = nlocal;
-  near_valid = 1;
 }
 
 void FixSelfPropWalls::post_force(int /*vflag*/)
@@ -134,7 +136,7 @@ void FixSelfPropWalls::post_force(int /*vflag*/)
   const double *mass = atom->mass;
   const int *type = atom->type;
   // without a pair style LAMMPS builds no neighbour lists: look at every atom every step
-  if (!near_valid || neighbor->lastcall != near_built || atom->nlocal != near_nlocal || force->pair == nullptr)
+  if (neighbor->lastcall != near_built || atom->nlocal != near_nlocal || force->pair == nullptr)
     choose_near();
 
   for (const int i : near) {

@@ -30,9 +30,8 @@ class FixSelfPropWalls : public Fix {
 
   // the local atoms that may reach a wall before the next neighbour-list build
   std::vector<int> near;
-  bigint near_built;    // the build (neighbor->lastcall) they were chosen at
+  bigint near_built;    // the build (neighbor->lastcall) they were chosen at, or STALE
   int near_nlocal;
-  int near_valid;
 
   void choose_near();
 };
