@@ -55,17 +55,21 @@ MODEL_COLOR = "#c0392b"
 MAX_ARROWS = 2500
 
 
-def save(fig: Figure, stem: str | Path) -> list[Path]:
-    """Write ``fig`` as STEM.png (300 dpi) and STEM.pdf; return the paths. Under the
-    figures' style: the tight bounding box, the fonts and the PDF font type are read
-    when a figure is written, not when it is drawn."""
+#: the files a figure is written as (a quick reproduction writes PNG only)
+FORMATS = (".png", ".pdf")
+
+
+def save(fig: Figure, stem: str | Path, *, dpi: int = 300, formats: Sequence[str] = FORMATS) -> list[Path]:
+    """Write ``fig`` as STEM.png (``dpi``) and STEM.pdf (or ``formats``); return the paths.
+    Under the figures' style: the tight bounding box, the fonts and the PDF font type are
+    read when a figure is written, not when it is drawn."""
     s = Path(stem)
     s.parent.mkdir(parents=True, exist_ok=True)
     out = []
     with matplotlib.rc_context(STYLE):
-        for ext in (".png", ".pdf"):
+        for ext in formats:
             path = s.with_suffix(ext)
-            fig.savefig(path, dpi=300)
+            fig.savefig(path, dpi=dpi)
             out.append(path)
     return out
 

@@ -5,14 +5,21 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from selfprop.workflows.phase import P_MISFIT, STATE_EQUATION_C_MIN, gamma_c_error
+from selfprop.analysis.figures import FORMATS, save
+from selfprop.workflows.phase import (
+    P_MISFIT,
+    STATE_EQUATION_C_MIN,
+    STATE_EQUATION_ERR_FLOOR,
+    gamma_c_error,
+    state_equation_errors,
+)
 
 #: the look of the reproduction's figures, applied around each figure function only: the
 #: user's own rcParams and backend are left as they were
@@ -61,13 +68,13 @@ def _grid(axes: Any) -> None:
         ax.grid(True, alpha=0.3)
 
 
-def _save(fig: Any, out: Path, name: str) -> list[str]:
-    paths = []
-    for ext in ("png", "pdf"):
-        p = out / f"{name}.{ext}"
-        fig.savefig(p, dpi=160 if ext == "png" else None)
-        paths.append(p.name)
-    return paths
+#: the reproduction's figures at a screen resolution (analysis.figures.save's 300 dpi is
+#: for the single-run figures a user puts in a paper)
+DPI = 160
+
+
+def _save(fig: Any, out: Path, name: str, formats: Sequence[str] = FORMATS) -> list[str]:
+    return [p.name for p in save(fig, out / name, dpi=DPI, formats=formats)]
 
 
 def _point(t: pd.DataFrame) -> str:
@@ -83,15 +90,28 @@ def _point(t: pd.DataFrame) -> str:
 PHASE_FILL = {"vortex": True, "disordered": False, "undetermined": False}
 
 
-def _phase_legend(ax: Any, color: str = "0.3") -> list[Any]:
+#: fig1's marker faces: the line's colour (None), open, or grey where the seeds disagree
+_MFC = {"vortex": None, "disordered": "none", "mixed": "0.8"}
+
+
+def _fill_of(phase: str) -> str:
+    if phase == "mixed":
+        return "mixed"
+    return "vortex" if PHASE_FILL.get(phase, False) else "disordered"
+
+
+def _phase_legend(ax: Any, color: str = "0.3", mixed: bool = False) -> list[Any]:
     from matplotlib.lines import Line2D
 
-    return [Line2D([], [], ls="none", marker="o", color=color, label="filled: vortex"),
-            Line2D([], [], ls="none", marker="o", color=color, mfc="none", label="open: disordered")]
+    out = [Line2D([], [], ls="none", marker="o", color=color, label="filled: vortex"),
+           Line2D([], [], ls="none", marker="o", color=color, mfc="none", label="open: disordered")]
+    if mixed:
+        out.append(Line2D([], [], ls="none", marker="o", color=color, mfc=_MFC["mixed"], label="grey: seeds differ"))
+    return out
 
 
 @styled
-def fig1_energy(h: pd.DataFrame, out: Path) -> list[str]:
+def fig1_energy(h: pd.DataFrame, out: Path, *, formats: Sequence[str] = FORMATS) -> list[str]:
     plt = _style()
     fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.8), constrained_layout=True)
     colors = plt.cm.viridis(np.linspace(0.0, 0.85, h["a"].nunique()))
@@ -101,11 +121,11 @@ def fig1_energy(h: pd.DataFrame, out: Path) -> list[str]:
             for ax, scale in ((axes[0], 1.0), (axes[1], 1.0 / a)):
                 ax.plot(s["gamma"], s["E"] * scale, ls=ls, color=col, lw=1,
                         label=f"a = {a:g}, {direction} ({marker_name(marker)})" if ax is axes[0] else None)
-                for filled in (True, False):
-                    p = s[[PHASE_FILL.get(x, False) is filled for x in s["phase"]]]
+                for fill in ("vortex", "disordered", "mixed"):
+                    p = s[[_fill_of(x) == fill for x in s["phase"]]]
                     if len(p):
                         ax.errorbar(p["gamma"], p["E"] * scale, yerr=2 * p["E_err"] * scale, ls="none",
-                                    marker=marker, ms=4.5, color=col, mfc=col if filled else "none", capsize=2)
+                                    marker=marker, ms=4.5, color=col, mfc=_MFC[fill] or col, capsize=2)
     for ax in axes:
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -116,12 +136,15 @@ def fig1_energy(h: pd.DataFrame, out: Path) -> list[str]:
     axes[0].set_ylabel(r"energy $E$")
     axes[1].set_ylabel(r"$E/a$")
     h0, _ = axes[0].get_legend_handles_labels()
-    axes[0].legend(handles=h0 + _phase_legend(axes[0]), ncol=2, loc="upper right", fontsize=7.5)
+    mixed = bool((h["phase"] == "mixed").any())
+    axes[0].legend(handles=h0 + _phase_legend(axes[0], mixed=mixed), ncol=2, loc="upper right", fontsize=7.5)
     axes[1].legend(loc="lower left")
-    axes[0].set_title(rf"(a) $E(\gamma)$, {_point(h)}, up and down (bars 2$\sigma$)", fontsize=10)
+    n = int(h["n_seeds"].max()) if "n_seeds" in h else 1
+    bars = rf"mean of {n} seeds, bars 2$\sigma$ of the seed scatter" if n > 1 else r"bars 2$\sigma$"
+    axes[0].set_title(rf"(a) $E(\gamma)$, {_point(h)}, up and down ({bars})", fontsize=10)
     axes[1].set_title(r"(b) $E/a$ against $\gamma$", fontsize=10)
     _grid(axes)
-    return _save(fig, out, "fig1")
+    return _save(fig, out, "fig1", formats)
 
 
 def marker_name(marker: str) -> str:
@@ -129,7 +152,8 @@ def marker_name(marker: str) -> str:
 
 
 @styled
-def fig2_state(t: pd.DataFrame, fit: Any, resid: pd.DataFrame, out: Path) -> list[str]:
+def fig2_state(t: pd.DataFrame, fit: Any, resid: pd.DataFrame, out: Path, *,
+               formats: Sequence[str] = FORMATS) -> list[str]:
     """En against 1/C with the fitted line; where the line does not fit within the errors
     (p < P_MISFIT), a second panel with the pulls of the fitted runs."""
     plt = _style()
@@ -143,12 +167,12 @@ def fig2_state(t: pd.DataFrame, fit: Any, resid: pd.DataFrame, out: Path) -> lis
     markers = {15.0: "o", 20.0: "s", 25.0: "^"}
     fitted = d[d["C"] >= STATE_EQUATION_C_MIN]
     for (a, L), g in fitted.groupby(["a", "L"]):
-        ax.errorbar(1 / g["C"], g["En"], yerr=2 * g["En_err"], ls="none", marker=markers.get(float(L), "D"),
-                    ms=4, capsize=2, label=f"a = {a:g}, L = {L:g}")
+        ax.errorbar(1 / g["C"], g["En"], yerr=2 * state_equation_errors(g), ls="none",
+                    marker=markers.get(float(L), "D"), ms=4, capsize=2, label=f"a = {a:g}, L = {L:g}")
     low = d[d["C"] < STATE_EQUATION_C_MIN]
     if len(low):
-        ax.errorbar(1 / low["C"], low["En"], yerr=2 * low["En_err"], ls="none", marker="x", color="0.55", ms=4,
-                    capsize=2, label=rf"$C < {STATE_EQUATION_C_MIN:g}$, not fitted")
+        ax.errorbar(1 / low["C"], low["En"], yerr=2 * state_equation_errors(low), ls="none", marker="x",
+                    color="0.55", ms=4, capsize=2, label=rf"$C < {STATE_EQUATION_C_MIN:g}$, not fitted")
     x = np.linspace(0, 1 / d["C"].min() * 1.05, 100)
     ax.plot(x, fit.slope * x + fit.intercept, "k-", lw=1.2,
             label=rf"fit $E_n = A(1/C - k)$, $C_0 = {fit.C0:.3f} \pm {fit.C0_err:.3f}$")
@@ -159,25 +183,29 @@ def fig2_state(t: pd.DataFrame, fit: Any, resid: pd.DataFrame, out: Path) -> lis
     ys = ", ".join(f"{y:g}" for y in sorted(d["Y"].unique()))
     ax.set_title(rf"State equation of the disordered phase ($Y = {ys}$): $\chi^2$/dof = {fit.chi2_dof:.2f} "
                  rf"over {fit.n_runs - 2}, p = {fit.p_value:.2g}" "\n"
-                 r"(bars 2$\sigma$; $C_0 \pm 1\sigma$)", fontsize=10)
+                 rf"(bars 2$\sigma$ as fitted, floored at {100 * STATE_EQUATION_ERR_FLOOR:g} % of $E_n$; "
+                 r"$C_0 \pm 1\sigma$)", fontsize=10)
     ax.legend(fontsize=7.5, ncol=2)
     if misfit:
         axr.plot(1 / resid["C"], resid["pull"], "o", ms=3, color="C0", alpha=0.6)
         axr.axhspan(-2, 2, color="0.85", zorder=0, label=r"within 2$\sigma$")
         axr.axhline(0, color="k", lw=0.8)
         axr.set_ylabel(r"$(E_n - \mathrm{fit})/\sigma$")
-        axr.set_title(r"residuals of the fitted runs (errors as fitted, floored at 2 % of $E_n$)", fontsize=9)
+        floor = 100 * STATE_EQUATION_ERR_FLOOR
+        axr.set_title(rf"residuals of the fitted runs (errors as fitted, floored at {floor:g} % of $E_n$)",
+                      fontsize=9)
         axr.legend(fontsize=7.5, loc="upper right")
         axr.set_xlabel(r"$1/C$")
         _grid(axr)
     else:
         ax.set_xlabel(r"$1/C$")
     _grid(ax)
-    return _save(fig, out, "fig2")
+    return _save(fig, out, "fig2", formats)
 
 
 @styled
-def fig3_moment(h: pd.DataFrame, root: Path, out: Path, a: float = 5.0) -> list[str]:
+def fig3_moment(h: pd.DataFrame, root: Path, out: Path, a: float = 5.0, *,
+                formats: Sequence[str] = FORMATS) -> list[str]:
     plt = _style()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
     g = h[np.isclose(h["a"], a)]
@@ -207,7 +235,7 @@ def fig3_moment(h: pd.DataFrame, root: Path, out: Path, a: float = 5.0) -> list[
     axes[1].set_title("(b) $M(t)$ at fixed $\\gamma$ (dotted: start of the measurement)", fontsize=10)
     axes[1].legend(fontsize=8)
     _grid(axes)
-    return _save(fig, out, "fig3")
+    return _save(fig, out, "fig3", formats)
 
 
 def step_dir(root: Path, row: Any) -> Path | None:
@@ -219,16 +247,15 @@ def step_dir(root: Path, row: Any) -> Path | None:
 
 
 @styled
-def fig_snapshot(dump: Path, out: Path, name: str, title: str) -> list[str]:
+def fig_snapshot(dump: Path, out: Path, name: str, title: str, *, formats: Sequence[str] = FORMATS) -> list[str]:
     """The dump's last frame drawn by selfprop.analysis (disks to scale, velocities, walls)."""
     from selfprop.analysis.dump import read_frame
     from selfprop.analysis.figures import snapshot
 
     f = read_frame(dump, -1)
     radius = f.radius if f.radius is not None else 0.5
-    paths = snapshot(f.positions, f.velocities, (f.lx, f.ly), out / name, radius=radius, walls=f.walls,
-                     title=title)
-    return [Path(p).name for p in paths]
+    fig = snapshot(f.positions, f.velocities, (f.lx, f.ly), radius=radius, walls=f.walls, title=title)
+    return [p.name for p in save(fig, out / name, formats=formats)]
 
 
 def protocol_caption(params: dict[str, Any]) -> str:
@@ -243,7 +270,8 @@ def protocol_caption(params: dict[str, Any]) -> str:
 
 
 @styled
-def fig6_phase(trans: list[dict[str, Any]], params: dict[str, Any], out: Path) -> list[str]:
+def fig6_phase(trans: list[dict[str, Any]], params: dict[str, Any], out: Path, *,
+               formats: Sequence[str] = FORMATS) -> list[str]:
     """The phase diagram as the study draws it: 1/C across, gamma up; one line per
     (L, a, direction) through gamma_c, the vortex above it. Bars are 2 sigma of the
     transition's error (the seed ensemble's where it has one)."""
@@ -284,12 +312,13 @@ def fig6_phase(trans: list[dict[str, Any]], params: dict[str, Any], out: Path) -
             ax.legend(fontsize=7.5, loc="center right")
     fig.suptitle("Phase diagram (bars 2$\\sigma$; grey: the swept range): " + protocol_caption(params), fontsize=9.5)
     _grid(axes)
-    return _save(fig, out, "fig6")
+    return _save(fig, out, "fig6", formats)
 
 
 @styled
 def fig7_exponents(exps: dict[str, dict[str, list[dict[str, Any]]]], out: Path,
-                   ranges: dict[str, dict[str, Any]] | None = None) -> list[str]:
+                   ranges: dict[str, dict[str, Any]] | None = None, *,
+                   formats: Sequence[str] = FORMATS) -> list[str]:
     """Local exponents d ln gamma_c / d ln x against the geometric middle of each interval,
     one panel per x (C, L), one series per fixed parameters and direction; in black the
     exponents pooled over the other parameters, and shaded the range where they agree
@@ -328,4 +357,4 @@ def fig7_exponents(exps: dict[str, dict[str, list[dict[str, Any]]]], out: Path,
         else:
             ax.text(0.5, 0.5, "no two neighbouring transitions found", transform=ax.transAxes, ha="center")
     _grid(axes)
-    return _save(fig, out, "fig7")
+    return _save(fig, out, "fig7", formats)

@@ -9,7 +9,14 @@ import statistics
 import pandas as pd
 import pytest
 
-from selfprop.workflows.phase import ensemble_transitions, scaling_law, transition, transitions
+from selfprop.workflows.phase import (
+    add_phases,
+    ensemble_transitions,
+    scaling_law,
+    seed_means,
+    transition,
+    transitions,
+)
 
 GAMMAS = [1.0, 2.0, 3.0, 4.0]
 
@@ -79,3 +86,25 @@ def test_transitions_carry_their_seed_and_the_scaling_law_takes_ensembles() -> N
     assert sorted({t.seed for t in transitions(table)}) == [1, 2]
     law = scaling_law(ensemble_transitions(table), "up")
     assert law is not None and law.n == 4
+
+
+def test_seed_means_quote_the_scatter_of_the_seeds() -> None:
+    """Three seeds at gamma 1 and 2 (up), one seed alone at a refined 1.5: the means, the
+    standard error of the seeds (not the within-run errors), which steps every seed ran,
+    and 'mixed' where the seeds' phases differ."""
+    rows = []
+    for seed, (e1, e2) in zip((1, 2, 3), ((100.0, 50.0), (110.0, 52.0), (120.0, 60.0)), strict=True):
+        for g, e, o in ((1.0, e1, 0.01), (2.0, e2, 0.6 if seed < 3 else 0.02)):
+            rows.append({"chain": f"c{seed}", "grid_seed": seed, "grid_a": 1.0, "direction": "up", "gamma": g,
+                         "E": e, "E_err": 1.0, "order": o if seed != 2 else -o, "order_err": 0.01,
+                         "L": 15.0, "C": 0.45, "a": 1.0, "Y": 1e5, "steady": True, "N": 129})
+    rows.append({**rows[0], "gamma": 1.5, "E": 70.0})
+    m = seed_means(add_phases(pd.DataFrame(rows)), ("E", "abs_order")).set_index("gamma")
+    assert m.loc[1.0, "E"] == pytest.approx(110.0)
+    assert m.loc[1.0, "E_err"] == pytest.approx(10.0 / math.sqrt(3))
+    assert m.loc[1.0, "E_within_err"] == pytest.approx(1.0)
+    assert m.loc[1.0, "phase"] == "disordered" and m.loc[2.0, "phase"] == "mixed"
+    # the vortex's sense is chance: |order| is averaged, not order
+    assert m.loc[2.0, "abs_order"] == pytest.approx((0.6 + 0.6 + 0.02) / 3)
+    assert list(m["complete"]) == [True, True, False] and m.loc[1.5, "n_seeds"] == 1
+    assert m.loc[1.5, "E_err"] == pytest.approx(1.0)  # one seed: its within-run error

@@ -11,8 +11,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from selfprop.errors import SceneError
 from selfprop.workflows.phase import transition
-from selfprop.workflows.refine import _known_of, inside, refined_legs, run_refined
+from selfprop.workflows.refine import _known_of, inside, refined_legs, run_refined, settled_by_seeds
 from selfprop.workflows.sweep import ChainResult, build_chains, collect, sweep_from_dict
 
 BASE = {
@@ -33,7 +34,8 @@ def spec(refine: list[float]) -> Any:
 
 
 def fake(chain: Any, orders: list[float]) -> list[dict[str, Any]]:
-    return [{"gamma": st.value, "value": st.value, "direction": st.direction, "order": o, "order_err": 0.01,
+    return [{"index": st.index, "gamma": st.value, "value": st.value, "direction": st.direction, "order": o,
+             "order_err": 0.01,
              "L": 6.0, "C": 0.26, "a": 1.0, "Y": 2e4, "steady": True} for st, o in zip(chain.steps, orders,
                                                                                         strict=True)]
 
@@ -127,3 +129,82 @@ def test_sweep_file_refine_key() -> None:
     with pytest.raises(SceneError, match=r"continuation\.refine = .*not drive\.a"):
         sweep_from_dict({"name": "r", "base": json.loads(json.dumps(BASE)),
                          "continuation": {"key": "drive.a", "values": [1.0], "refine": [0.5]}})
+
+
+def test_refinement_stops_where_the_seeds_scatter_more_than_the_grid(tmp_path: Path) -> None:
+    """Three seeds of one point: up-leg gamma_c 3.73, 3.73, 6.6 (the crossings of four-step
+    legs) scatter by 1.66, and the grid's share 2 / sqrt(12) = 0.58 is below half that, so
+    those legs stop; the down legs, all at 1.73, go on; a point of one seed always refines."""
+    s = sweep_from_dict({"name": "r", "base": json.loads(json.dumps(BASE)),
+                         "grid": {"disks.seed": [1, 2, 3]},
+                         "continuation": {"key": "contact.gamma", "values": GAMMAS}})
+    chains = build_chains(s, tmp_path)
+    low, high = [0.05, 0.05, 0.6, 0.6, 0.6, 0.5, 0.05], [0.05, 0.05, 0.05, 0.3, 0.6, 0.5, 0.05]
+    rows = {c.identity: fake(c, o) for c, o in zip(chains, (low, low, high), strict=True)}
+    settled = settled_by_seeds(chains, rows)
+    assert settled == {(c.identity, "up") for c in chains}
+    # the same brackets for every seed: nothing scatters, every leg refines
+    same = {c.identity: fake(c, low) for c in chains}
+    assert settled_by_seeds(chains, same) == set()
+    assert settled_by_seeds(chains[:1], rows) == set()
+    (chain,) = chains[2:]
+    known = _known_of(chain, ChainResult(chain.identity, chain.point, rows[chain.identity], reused=7))
+    legs = refined_legs(chain, rows[chain.identity], known, 1.0, skip=frozenset({"up"}))
+    assert [leg.steps[0].direction for leg in legs] == ["down"]
+
+
+def test_a_settled_leg_ends_and_the_down_leg_starts_from_where_it_ended(tmp_path: Path, monkeypatch: Any) -> None:
+    """settle = 2 on gamma 1..11 (steps of 2): the vortex appears at 5 and is clear at 5 and
+    7, so up 9 and 11 and down 9 and 7 are left out, and the down leg continues from up 7;
+    it loses the vortex at 3 and is clear at 3 and 1: nothing more to leave out. Rerun:
+    the same steps are reused and none runs. A leg that never settles runs every step."""
+    from selfprop.workflows import sweep as sw
+    from selfprop.workflows.status import chain_status
+
+    def order(direction: str, g: float) -> float:
+        return 0.7 if (g >= 5 if direction == "up" else g >= 4) else 0.02
+
+    ran: list[tuple[str, float, str | None]] = []
+
+    def fake_run(step: Any, d: Path, prev: Path | None, *, np_ranks: int = 1) -> dict[str, Any]:
+        ran.append((step.direction, float(step.value), None if prev is None else prev.parent.name))
+        d.mkdir(parents=True, exist_ok=True)
+        return {"index": step.index, "direction": step.direction, "value": step.value, "gamma": step.value,
+                "order": order(step.direction, float(step.value)), "order_err": 0.01}
+
+    monkeypatch.setattr(sw, "run_step", fake_run)
+    s = sweep_from_dict({"name": "r", "base": json.loads(json.dumps(BASE)),
+                         "continuation": {"key": "contact.gamma", "start": 1.0, "stop": 11.0, "step": 2.0,
+                                          "settle": 2}})
+    (chain,) = build_chains(s, tmp_path)
+    res = sw.run_chain(chain)
+    assert [(d, g) for d, g, _ in ran] == [("up", 1.0), ("up", 3.0), ("up", 5.0), ("up", 7.0),
+                                           ("down", 5.0), ("down", 3.0), ("down", 1.0)]
+    assert ran[4][2] == chain.steps[3].dirname  # down 5 continues from up 7
+    assert [chain.steps[i].value for i in res.skipped] == [9.0, 11.0, 9.0, 7.0]
+    st = chain_status(chain.directory, None)
+    assert (st.steps, st.done) == (7, 0)  # the fake steps wrote no summary: 7 owed, not 11
+    # without settle every step runs
+    ran.clear()
+    s.settle = 0
+    (plain,) = build_chains(s, tmp_path / "plain")
+    assert plain.identity != chain.identity
+    assert len(sw.run_chain(plain).summaries) == 11 and len(ran) == 11
+
+
+def test_settled_needs_a_crossing_and_clear_steps() -> None:
+    from selfprop.workflows.sweep import settled
+
+    def leg(*orders: float) -> list[dict[str, Any]]:
+        return [{"order": o, "order_err": 0.02} for o in orders]
+
+    assert settled(leg(0.02, 0.02, 0.7, 0.6), "up", 2)
+    assert not settled(leg(0.02, 0.7), "up", 2)  # one clear step
+    assert not settled(leg(0.7, 0.7, 0.7), "up", 2)  # a vortex from the start: no crossing
+    assert not settled(leg(0.02, 0.7, 0.26, 0.7), "up", 2)  # 0.26 +- 0.02 is not clear
+    assert settled(leg(0.6, 0.02, 0.03), "down", 2)
+    assert not settled(leg(0.02, 0.03, -0.7), "down", 2)  # the sign is the sense, |order| counts
+    assert settled(leg(0.02, 0.03), "down", 2)  # the up leg's top state is the down leg's start
+    with pytest.raises(SceneError, match="settle"):
+        sweep_from_dict({"name": "r", "base": json.loads(json.dumps(BASE)),
+                         "continuation": {"key": "contact.gamma", "values": GAMMAS, "settle": -1}})

@@ -51,7 +51,14 @@ def test_plans_cover_the_study(tmp_path: Path) -> None:
             build_chains(sp, tmp_path / plan.mode / name)  # validates every scene, runs nothing
     # steps of 2 halved to 1, 0.5, 0.25: one more step per level and leg, at most
     assert refined_steps_max(quick.sweeps["phase"]) == 2 * 3
-    assert refined_steps_max(quick.sweeps["hysteresis"]) == 2 * 2  # steps of 1 halved twice
+    assert refined_steps_max(quick.sweeps["hysteresis"]) == 2 * 3
+    # the hysteresis point's chains at the phase diagram's a are the phase diagram's own
+    # (one identity, run once), with its seeds; a = 5 adds its own three
+    for plan in (quick, full):
+        hyst = {c.identity for c in build_chains(plan.sweeps["hysteresis"], tmp_path / "h")}
+        phase = {c.identity for c in build_chains(plan.sweeps["phase"], tmp_path / "p")}
+        n_a = len(plan.sweeps["phase"].grid["drive.a"])
+        assert len(hyst) == 3 * (n_a + 1) and len(hyst & phase) == 3 * n_a
     assert refined_steps_max(quick.sweeps["state"]) == 0
     full_phase = estimate_cost(full, 1.0)["sweeps"]["phase"]
     assert full_phase["atom_steps_refined_max"] == pytest.approx(6 / 11 * full_phase["atom_steps_coarse"])

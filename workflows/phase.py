@@ -31,6 +31,20 @@ from selfprop.ensemble import aggregate
 VORTEX_THRESHOLD = ORDER_THRESHOLD
 
 
+def clear_phase(order: float, order_err: float, threshold: float = VORTEX_THRESHOLD) -> str | None:
+    """'vortex' or 'disordered' where |<order>| lies beyond the threshold by Z sigma
+    (analysis/steady.py's rule), None where it does not or the order is not finite."""
+    if order is None or not np.isfinite(order):
+        return None
+    m = abs(order)
+    err = order_err if order_err is not None and np.isfinite(order_err) else 0.0
+    if m - Z * err > threshold:
+        return "vortex"
+    if m + Z * err < threshold:
+        return "disordered"
+    return None
+
+
 def phase_of(order: float, order_err: float, threshold: float = VORTEX_THRESHOLD) -> str:
     """The phase of a run from its signed <order> and error (analysis/steady.py's rule).
 
@@ -39,13 +53,10 @@ def phase_of(order: float, order_err: float, threshold: float = VORTEX_THRESHOLD
     only a non-finite order stays 'undetermined' (the one vocabulary: analysis/steady.py's)."""
     if not np.isfinite(order):
         return "undetermined"
-    m = abs(order)
-    err = order_err if np.isfinite(order_err) else 0.0
-    if m - Z * err > threshold:
-        return "vortex"
-    if m + Z * err < threshold:
-        return "disordered"
-    return "vortex" if m > threshold else "disordered"
+    clear = clear_phase(order, order_err, threshold)
+    if clear is not None:
+        return clear
+    return "vortex" if abs(order) > threshold else "disordered"
 
 
 @dataclass(frozen=True)
@@ -359,6 +370,51 @@ def ensemble_transitions(table: pd.DataFrame, threshold: float = VORTEX_THRESHOL
     return [ensemble_transition(ts) for ts in groups.values()]
 
 
+#: what :func:`seed_means` averages over seeds (the vortex's sense of rotation is chance,
+#: so the order parameter counts by its modulus there: ``abs_order``)
+SEED_MEAN_QUANTITIES = ("E", "En", "abs_M", "M", "order", "abs_order")
+
+
+def seed_means(table: pd.DataFrame, quantities: Sequence[str] = SEED_MEAN_QUANTITIES) -> pd.DataFrame:
+    """One row per (grid point without the seed, direction, gamma): each quantity's mean over
+    the seeds that ran that step, with ``<q>_err`` the across-seed standard error where two
+    or more did (``<q>_within_err`` the mean within-run error beside it; with one seed
+    ``<q>_err`` stays the within-run error). The within-run error of the gas energy at the
+    reproduction's windows is about half the seed scatter (docs/measurement.md), so this is
+    the error a reproduction quotes for E. ``n_seeds`` counts the seeds of the step and
+    ``complete`` says whether every seed of the point ran it (the coarse grid: yes; a refined
+    value, which only the seeds whose bracket held it visit: usually not). ``phase`` is the
+    seeds' common phase, or "mixed" where they disagree; ``steady`` holds when every window
+    was steady. ``table`` needs ``phase`` (:func:`add_phases`)."""
+    t = table.copy()
+    t["abs_order"] = t["order"].abs()
+    t["abs_order_err"] = t["order_err"]
+    grid_cols = sorted(c for c in t.columns if c.startswith("grid_") and c != "grid_seed")
+    keys = [*grid_cols, "L", "C", "a", "Y", "direction"]
+    t["_gamma"] = t["gamma"].round(9)
+    # the chains (seeds) of each row's point; transform, as NaN grid values are no index keys
+    t["_seeds"] = t.groupby(keys, dropna=False)["chain"].transform("nunique") if "chain" in t else 1
+    rows = []
+    for k, g in t.groupby([*keys, "_gamma"], sort=False, dropna=False):
+        cols = [c for c in (*quantities, *(f"{q}_err" for q in quantities), "steady") if c in g]
+        stats = aggregate(g[cols].to_dict("records"), quantities)
+        rec: dict[str, Any] = dict(zip([*keys, "gamma"], k, strict=True))
+        for q in quantities:
+            s = stats[q]
+            rec[q] = s["mean"]
+            rec[f"{q}_within_err"] = s["within_err"]
+            rec[f"{q}_err"] = s["seed_err"] if s["n"] >= 2 else s["within_err"]
+        n = len(g)
+        phases = set(g["phase"])
+        rec["phase"] = phases.pop() if len(phases) == 1 else "mixed"
+        rec["n_seeds"] = n
+        rec["complete"] = bool(n >= g["_seeds"].iloc[0])
+        rec["steady"] = bool(stats["steady"])
+        rec["N"] = g["N"].iloc[0] if "N" in g else math.nan
+        rows.append(rec)
+    return pd.DataFrame(rows)
+
+
 @dataclass(frozen=True)
 class StateEquation:
     """En = E gamma / (N m a) = A (1/C - k) fitted over disordered runs; C0 = 1/k."""
@@ -417,10 +473,16 @@ def state_equation_rows(table: pd.DataFrame, c_min: float = STATE_EQUATION_C_MIN
                                    "cover fewer than three packing fractions"))
 
 
+#: the relative floor of the state equation's errors (:func:`state_equation_errors`)
+STATE_EQUATION_ERR_FLOOR = 0.02
+
+
 def state_equation_errors(rows: pd.DataFrame) -> np.ndarray:
     """The errors the fit weights En by. Relative scatter between a, gamma, L at one C
-    exceeds the statistical errors, so they are floored at 2 % of En."""
-    return np.maximum(rows["En_err"].to_numpy(float), 0.02 * np.abs(rows["En"].to_numpy(float)))
+    exceeds the statistical errors, so they are floored at 2 % of En; the floor also lies
+    above the scatter of En across seeds, which the within-run errors of the reproduction's
+    gas windows underestimate (the reproduction reports both: ``En_seed_scatter``)."""
+    return np.maximum(rows["En_err"].to_numpy(float), STATE_EQUATION_ERR_FLOOR * np.abs(rows["En"].to_numpy(float)))
 
 
 def state_equation(table: pd.DataFrame, n_boot: int = 2000, seed: int = 12345,

@@ -13,6 +13,14 @@ from the one before, as a finer grid would from there on. Its steps are
 names the step it starts from and its values. When that starting step was run again in
 this call, the refined leg runs again too (its start state is new).
 
+Refinement stops where the grid no longer adds to the error the seeds already have
+(:func:`settled_by_seeds`): for the chains of one point that differ only in their seed,
+a leg's gamma_c (each seed's fit over its leg) scatters over the seeds by s, and the
+grid's share of one seed's error is w / sqrt(12) (w the bracket width). Once that share
+is below s / 2 it adds less than 12 % to the ensemble's error in quadrature, and halving
+w again would not shorten the error bar: those legs keep their bracket. A point of one
+seed refines to the last level.
+
 The refined steps join their chain's rows (``chain`` = the coarse chain's identity) with
 ``refine_step`` (0 for the coarse pass) and ``refine_chain`` (the refined leg's
 identity; its ``index`` counts within the refined leg), so that ``transition`` fits the
@@ -22,6 +30,8 @@ leg over the coarse and the refined points together.
 from __future__ import annotations
 
 import json
+import math
+import statistics
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,6 +65,8 @@ class Refined:
     results: list[ChainResult]
     legs: list[Chain] = field(default_factory=list)
     leg_results: list[ChainResult] = field(default_factory=list)
+    #: legs left at a coarser bracket by :func:`settled_by_seeds`: (chain, direction, level)
+    settled: list[tuple[str, str, int]] = field(default_factory=list)
 
 
 def inside(lo_end: float, hi_end: float, step: float, direction: str) -> list[float]:
@@ -81,11 +93,45 @@ def _table(summaries: list[dict[str, Any]]) -> pd.DataFrame:
                                                 "a", "Y")} for s in summaries])
 
 
+def _point_without_seed(chain: Chain) -> tuple[tuple[str, str], ...]:
+    return tuple(sorted((k, repr(v)) for k, v in chain.point.items() if k != "disks.seed"))
+
+
+def settled_by_seeds(chains: list[Chain], summaries: dict[str, list[dict[str, Any]]],
+                     threshold: float = VORTEX_THRESHOLD) -> set[tuple[str, str]]:
+    """(chain identity, direction) of the legs whose seeds' gamma_c scatter by more than
+    twice the grid's share of the error (module docstring): refining them further would
+    not shorten the seed ensemble's error. Only legs that found their transition count; a
+    point needs two such seeds."""
+    groups: dict[tuple[Any, ...], list[tuple[str, tuple[float, float], float]]] = {}
+    for c in chains:
+        rows = summaries.get(c.identity)
+        if not rows:
+            continue
+        t = _table(rows)
+        for direction in ("up", "down"):
+            if not (t["direction"] == direction).any():
+                continue
+            tr = transition(t, direction, threshold)
+            if tr is not None and tr.found:
+                groups.setdefault((_point_without_seed(c), direction), []).append(
+                    (c.identity, tr.bracket, tr.gamma_c))
+    out: set[tuple[str, str]] = set()
+    for (_, direction), legs in groups.items():
+        if len(legs) < 2:
+            continue
+        width = max(abs(b - a) for _, (a, b), _ in legs)
+        spread = statistics.stdev(g for _, _, g in legs)
+        if width / math.sqrt(12.0) < spread / 2:
+            out |= {(cid, direction) for cid, _, _ in legs}
+    return out
+
+
 def refined_legs(chain: Chain, summaries: list[dict[str, Any]], known: dict[tuple[str, float], Known],
-                 step: float, threshold: float = VORTEX_THRESHOLD) -> list[Chain]:
+                 step: float, threshold: float = VORTEX_THRESHOLD, skip: frozenset[str] = frozenset()) -> list[Chain]:
     """The refined legs of one chain at ``step``: one per leg whose bracket holds a value
-    at that step. ``known`` maps (direction, value) of every finished step of the chain
-    (coarse and refined) to its end state."""
+    at that step, but for the directions in ``skip``. ``known`` maps (direction, value) of
+    every finished step of the chain (coarse and refined) to its end state."""
     if chain.key != "contact.gamma":
         raise ValueError(f"refinement brackets a transition in contact.gamma, not {chain.key}")
     if not summaries:
@@ -93,7 +139,7 @@ def refined_legs(chain: Chain, summaries: list[dict[str, Any]], known: dict[tupl
     t = _table(summaries)
     legs = []
     for direction in ("up", "down"):
-        if not (t["direction"] == direction).any():
+        if direction in skip or not (t["direction"] == direction).any():
             continue
         tr = transition(t, direction, threshold)
         if tr is None or not tr.found:
@@ -123,9 +169,12 @@ def refined_legs(chain: Chain, summaries: list[dict[str, Any]], known: dict[tupl
 
 def _known_of(chain: Chain, result: ChainResult) -> dict[tuple[str, float], Known]:
     """The finished steps of a chain (its reused steps are a prefix: once one runs again,
-    every later one does)."""
+    every later one does). A settled leg leaves steps out, so summaries are matched to
+    their steps by index."""
     out = {}
-    for i, (st, _s) in enumerate(zip(chain.steps, result.summaries, strict=False)):
+    by_index = {st.index: st for st in chain.steps}
+    for i, summary in enumerate(result.summaries):
+        st = by_index[int(summary["index"])]
         fresh = chain.stale or i >= result.reused
         out[(st.direction, round(float(st.value), 9))] = Known(st.identity, chain.directory / st.dirname / RESTART_NAME,
                                                               fresh)
@@ -147,14 +196,18 @@ def run_refined(chains: list[Chain], *, force: bool = False, workers: int | None
     known = {c.identity: _known_of(c, merged[c.identity]) for c in chains}
     out = Refined(coarse)
     depth = max((len(c.refine) for c in chains), default=0)
+    settled: set[tuple[str, str]] = set()
     for level in range(depth):
         legs: list[Chain] = []
         parent: dict[str, Chain] = {}
-        for c in chains:
+        live = [c for c in chains if level < len(c.refine) and merged[c.identity].failure is None]
+        now = settled_by_seeds(live, {c.identity: merged[c.identity].summaries for c in live}, threshold)
+        out.settled += [(cid, d, level) for cid, d in sorted(now - settled)]
+        settled |= now
+        for c in live:
             res = merged[c.identity]
-            if level >= len(c.refine) or res.failure is not None:
-                continue
-            for leg in refined_legs(c, res.summaries, known[c.identity], c.refine[level], threshold):
+            skip = frozenset(d for cid, d in settled if cid == c.identity)
+            for leg in refined_legs(c, res.summaries, known[c.identity], c.refine[level], threshold, skip):
                 legs.append(leg)
                 parent[leg.identity] = c
         if not legs:

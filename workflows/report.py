@@ -174,11 +174,34 @@ def slope_sentence(slopes: list[dict[str, Any]], expected: float = -1.0) -> str:
     if ok:
         parts.append(f"consistent with E ∝ gamma^{expected:g} within {Z_TREND:g} sigma at a = {', '.join(ok)}")
     if off:
-        parts.append(f"differs from {expected:g} by more than {Z_TREND:g} sigma at {'; '.join(off)}")
+        parts.append(f"more than {Z_TREND:g} sigma from {expected:g} at {'; '.join(off)}")
     text = "On the disordered up legs the log-log slope of E(gamma) is " + ", and ".join(parts) + "." if parts else ""
     if few:
         text += f" Too few disordered steps (fewer than 3) for a slope at a = {', '.join(few)}."
     return text.strip()
+
+
+def seed_error_sentence(n_seeds: int | None, ratio: dict[str, Any] | None) -> str:
+    """What fig1's points and bars are, and how the seed error of E compares with the
+    within-run one there (report["E_error_ratio"])."""
+    if not n_seeds or n_seeds < 2:
+        return "Each point is one chain's step; its bar is the within-run error (2 sigma)."
+    text = (f"Each point is the mean of the {n_seeds} seeds' steps at a gamma of the coarse grid, its bar 2 sigma "
+            "of the seed scatter (standard error of the mean)")
+    parts = [f"{r['median']:.2g} times (median; {r['min']:.2g}-{r['max']:.2g} over {r['n']} points) the error the "
+             f"within-run errors predict in the {'gas' if phase == 'disordered' else 'vortex'}"
+             for phase, r in (ratio or {}).items()]
+    return text + (": " + ", and ".join(parts) if parts else "") + "."
+
+
+def floor_sentence(sc: dict[str, Any] | None) -> str:
+    """How the state equation's error floor compares with the seed scatter of En."""
+    if not sc:
+        return ""
+    f, med, mx = 100 * sc["floor"], 100 * sc["median"], 100 * sc["max"]
+    rel = "above" if sc["floor"] >= sc["max"] else ("above the median of" if sc["floor"] >= sc["median"] else "below")
+    return (f"The errors are floored at {f:g} % of En, {rel} the scatter of En across seeds at the disordered steps "
+            f"that several seeds ran ({med:.2g} % median, {mx:.2g} % largest, over {sc['n']} points).")
 
 
 def collapse_sentence(spread: list[dict[str, Any]]) -> str:
@@ -277,9 +300,13 @@ def protocol_sentence(p: dict[str, Any]) -> str:
         grid = (f"gamma {vals[0]:g} to {vals[-1]:g} in steps of {steps[0]:g}" if np.allclose(steps, steps[0])
                 else f"gamma at {', '.join(f'{v:g}' for v in vals)}")
         refine = sw.get("refine") or []
+        seeds = sw.get("grid", {}).get("disks.seed")
         if refine:
             grid += f", refined near each transition in steps of {', '.join(f'{x:g}' for x in refine)}"
-        seeds = sw.get("grid", {}).get("disks.seed")
+            if seeds and len(seeds) > 1:
+                grid += " until the grid adds less than the seeds' scatter"
+        if sw.get("settle"):
+            grid += f", each leg ending {sw['settle']} clear steps past its transition"
         grid += f", seeds {', '.join(str(x) for x in seeds)}" if seeds else ", one seed"
         parts.append(f"{name}: {grid} ({sw.get('direction', 'up').replace('_', ' then ')})")
     return "; ".join(parts) if parts else "no gamma sweep"
@@ -323,7 +350,10 @@ def report_markdown(r: dict[str, Any]) -> str:
         "Limon Duparcmeur, Herrmann & Troadec, J. Phys. I France 5, 1119 (1995), reproduced with selfprop "
         f"{r['versions']['selfprop']} on LAMMPS {r['versions']['lammps']}. Wall time of this call: "
         f"{r['wall_time_s']:.0f} s; the {r['n_runs']} runs took {r['runs_wall_time_s']:.0f} s of LAMMPS time in all "
-        f"({r['reused_steps']} of them reused from earlier calls).",
+        f"({r['reused_steps']} of them reused from earlier calls)"
+        + (f"; {r['n_settled_steps_skipped']} steps past a settled transition were left out and "
+           f"{r['n_refinement_legs_stopped']} legs stopped refining where the seeds' scatter exceeded the grid's "
+           "share of the error" if "n_settled_steps_skipped" in r else "") + ".",
         "",
         f"Protocol: Y = {p['Y']:g}, dt = {p['dt']}, each gamma step {p['t_equil']:g} time units of transient "
         f"then {p['t_measure']:g} of measurement, continuing from the previous step's state; "
@@ -333,7 +363,10 @@ def report_markdown(r: dict[str, Any]) -> str:
         f"## Figure 1: energy against dissipation{where}",
         "![fig1](fig1.png)",
         "",
-        "Filled markers are vortex steps, open ones disordered. " + slope_sentence(r["E_gamma_loglog_slope"]),
+        "Filled markers are vortex steps, open ones disordered"
+        + (", grey ones steps whose seeds differ in phase. " if r.get("hysteresis_seeds", 1) > 1 else ". ")
+        + seed_error_sentence(r.get("hysteresis_seeds"), r.get("E_error_ratio")) + " "
+        + slope_sentence(r["E_gamma_loglog_slope"]),
         "",
         f"Hysteresis on this chain{where}: " + hysteresis_sentence(
             hysteresis_trend(_on(r.get("gamma_c_hysteresis", r["gamma_c"]), hp)), "values of a") if hp else "",
@@ -347,7 +380,9 @@ def report_markdown(r: dict[str, Any]) -> str:
         lines.append(f"| {s['a']:g} | {_f(s['slope'])} ± {_f(s['slope_err'])} | {s['n']} | "
                      f"{s.get('n_not_steady', 'n/a')} |")
     if r.get("gamma_c_hysteresis"):
-        lines += ["", "gamma_c of these chains (one seed each, the gamma grid of the hysteresis sweep):", "",
+        n = r.get("hysteresis_seeds") or 1
+        lines += ["", f"gamma_c of these chains ({'one seed each' if n < 2 else f'the mean over {n} seeds'}, "
+                  "the gamma grid of the hysteresis sweep):", "",
                   *gamma_c_table(r["gamma_c_hysteresis"])]
     excl = ""
     if not se.get("steady_only", True):
@@ -361,7 +396,7 @@ def report_markdown(r: dict[str, Any]) -> str:
         "",
         "Normalised energies En = E·gamma/(N·a) of the disordered runs against 1/C, fitted with a straight line "
         "En = A(1/C - k); its zero gives the packing fraction C0 = 1/k. "
-        + state_sentence(se, r.get("state_equation_residuals", [])),
+        + state_sentence(se, r.get("state_equation_residuals", [])) + " " + floor_sentence(r.get("En_seed_scatter")),
         "",
         f"Fit over {se['n_runs']} runs: slope A = {_f(se['slope'])} ± {_f(se['slope_err'])}, intercept "
         f"{_f(se['intercept'])} ± {_f(se['intercept_err'])}, k = {_f(se['k'])}, "

@@ -20,6 +20,7 @@ Disordered runs of every sweep feed the state equation.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import time
@@ -30,6 +31,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from selfprop.analysis.figures import FORMATS
 from selfprop.analysis.study_figures import (
     fig1_energy,
     fig2_state,
@@ -44,6 +46,7 @@ from selfprop.files import write_json
 from selfprop.mapping import to_lammps
 from selfprop.scene import DEFAULT_DT_FRACTION
 from selfprop.workflows.phase import (
+    STATE_EQUATION_ERR_FLOOR,
     VORTEX_THRESHOLD,
     add_phases,
     ensemble_transitions,
@@ -53,6 +56,7 @@ from selfprop.workflows.phase import (
     loglog_slope,
     scaling_law,
     scaling_law_in_range,
+    seed_means,
     state_equation,
     state_equation_residuals,
     transitions,
@@ -90,6 +94,8 @@ class Plan:
     gammas: list[float]
     sweeps: dict[str, SweepSpec] = field(default_factory=dict)
     Y: float = Y_DEFAULT
+    #: the figures' files: PNG and PDF, or PNG alone for the quick look
+    formats: tuple[str, ...] = FORMATS
 
     def parameters(self) -> dict[str, Any]:
         # the protocol of the gamma sweeps, as the plan gives it (the smoke plan's is shorter)
@@ -109,6 +115,7 @@ class Plan:
             "gamma_step": float(steps.min()) if len(steps) and np.allclose(steps, steps[0]) else None,
             "vortex_threshold": VORTEX_THRESHOLD,
             "sweeps": {k: {"grid": v.grid, "values": v.values, "direction": v.direction, "refine": v.refine,
+                       "settle": v.settle,
                            "init": v.base.get("disks", {}).get("init", "auto")}
                        for k, v in self.sweeps.items()},
             "seeds": sorted(seeds),
@@ -121,6 +128,12 @@ COARSE_STEP = 2.0
 REFINE = [1.0, 0.5, 0.25]
 #: seeds of every phase-diagram point: gamma_c is their mean, with the spread as its error
 SEEDS = [1, 2, 3]
+#: a gamma_c leg ends once this many steps in a row lie clearly past its transition
+#: (workflows/sweep.py settled): the up leg then stops short of gamma = 11 and the down
+#: leg starts from where it stopped
+SETTLE = 2
+#: the hysteresis chains' drive beyond the phase diagram's a (fig1's third branch, fig3)
+HYSTERESIS_A_ONLY = 5.0
 #: RSA reaches C = 0.50 in an L = 15 box (README, "Reach of the initial states"): the phase
 #: diagram starts from RSA up to this packing fraction and from the triangular lattice above
 RSA_C_MAX = 0.45
@@ -141,33 +154,36 @@ def make_plan(mode: str) -> Plan:
     if mode not in ("quick", "full"):
         raise ValueError(f"mode {mode!r}: use 'quick' or 'full'")
     quick = mode == "quick"
-    step = 1.0 if quick else 0.5
-    gammas = _gamma_grid(step)
     coarse = _gamma_grid(COARSE_STEP)
-    plan = Plan(mode, coarse)
-    plan.sweeps["hysteresis"] = SweepSpec("hysteresis", base_scene(), {"drive.a": [0.1, 1.0, 5.0]},
-                                          "contact.gamma", gammas, "up_down",
-                                          refine=[r for r in REFINE if r < step])
+    plan = Plan(mode, coarse, formats=(".png",) if quick else FORMATS)
     Ls = [15.0] if quick else [15.0, 20.0, 25.0]
     As = [1.0] if quick else [0.1, 1.0]
+    # the phase diagram's protocol and seeds at its (L = 15, C = 0.45) point: the chains of
+    # the a it shares with the phase diagram are the same runs (one identity, run once),
+    # and fig1 quotes each energy's seed error (the within-run one is low: docs/measurement.md)
+    plan.sweeps["hysteresis"] = SweepSpec("hysteresis", base_scene(),
+                                          {"drive.a": [*As, HYSTERESIS_A_ONLY], "disks.seed": SEEDS},
+                                          "contact.gamma", coarse, "up_down", refine=list(REFINE), settle=SETTLE)
     dense = base_scene()
     dense["disks"]["init"] = "triangular"
     Cs_all = [0.3, 0.45, 0.6, 0.75] if quick else [0.1, 0.2, 0.3, 0.45, 0.6, 0.8]
     for name, base, Cs in (("phase", base_scene(), [C for C in Cs_all if C <= RSA_C_MAX]),
                            ("phase_dense", dense, [C for C in Cs_all if C > RSA_C_MAX])):
         plan.sweeps[name] = SweepSpec(name, base, {"box.L": Ls, "disks.C": Cs, "drive.a": As, "disks.seed": SEEDS},
-                                      "contact.gamma", coarse, "up_down", refine=list(REFINE))
+                                      "contact.gamma", coarse, "up_down", refine=list(REFINE), settle=SETTLE)
     plan.sweeps["state"] = SweepSpec(
         "state", base_scene(),
         {"disks.C": [0.15, 0.25, 0.35, 0.45, 0.55] if quick else [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7],
          # a = 5 at C = 0.15 overlaps beyond the guard (0.54 R at gamma = 1): these disks are too soft there
          "drive.a": [0.5, 2.0], **({} if quick else {"box.L": [15.0, 20.0]}),
-         # C0's dependence on the stiffness
-         "contact.Y": [3.0e4, Y_DEFAULT, 3.0e5]},
+         # C0's dependence on the stiffness (the full run only)
+         **({} if quick else {"contact.Y": [3.0e4, Y_DEFAULT, 3.0e5]})},
         "contact.gamma", [1.0, 2.0] if quick else [1.0, 1.5, 2.0], "up")
     plan.sweeps["stiffness"] = SweepSpec(
-        "stiffness", base_scene(), {"contact.Y": [3.0e4, 3.0e5] if quick else [3.0e4, 3.0e5, 1.0e6],
-                                    "drive.a": [1.0]}, "contact.gamma", coarse, "up_down", refine=list(REFINE))
+        # quick: the softer Y only (dt ~ 1/sqrt(Y): a stiffer chain costs 1.7x the default's)
+        "stiffness", base_scene(), {"contact.Y": [3.0e4] if quick else [3.0e4, 3.0e5, 1.0e6],
+                                    "drive.a": [1.0]}, "contact.gamma", coarse, "up_down", refine=list(REFINE),
+        settle=SETTLE)
     snap = base_scene(t_equil=10.0, t_measure=20.0)
     snap["box"]["L"] = 25.0
     snap["disks"] = {"N": 400, "seed": 1}
@@ -210,7 +226,7 @@ def reproduce(mode: str, out: str | Path, *, force: bool = False, workers: int |
               scheduler: str | None = None, progress: bool = True, movie: bool = False,
               plan: Plan | None = None) -> dict[str, Any]:
     """Run ``make_plan(mode)`` (or ``plan``, for tests with a plan of their own) into ``out``:
-    runs/, fig*.png/pdf, report.json and report.md."""
+    runs/, fig*.png (and .pdf: ``Plan.formats``), report.json and report.md."""
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -227,7 +243,10 @@ def reproduce(mode: str, out: str | Path, *, force: bool = False, workers: int |
     failures = []
     for name, cs in chains.items():
         (runs / name).mkdir(parents=True, exist_ok=True)
-        res = collect([results[c.identity] for c in cs], runs / name, name, t_engine)
+        # a chain two sweeps share ran once, under the first sweep's grid point: each sweep's
+        # table labels it with its own (grid_* columns, which the seed ensembles group by)
+        res = collect([dataclasses.replace(results[c.identity], point=c.point) for c in cs], runs / name, name,
+                      t_engine)
         failures += [{"sweep": name, "chain": f.identity, "dir": f.failed_dir, "error": f.failure}
                      for f in res.failures]
         if len(res.table):
@@ -243,6 +262,10 @@ def reproduce(mode: str, out: str | Path, *, force: bool = False, workers: int |
     # it ran now or was reused from an earlier call
     report["n_runs"] = int(sum(len(results[c.identity].summaries) for c in unique))
     report["n_refined_runs"] = int(sum(len(leg.steps) for leg in done.legs))
+    # what the two savings left out: steps past a settled transition, refinement levels
+    # where the seeds' scatter already exceeds the grid's share
+    report["n_settled_steps_skipped"] = int(sum(len(results[c.identity].skipped) for c in unique))
+    report["n_refinement_legs_stopped"] = len(done.settled)
     report["runs_wall_time_s"] = float(sum(s.get("wall_time_s", 0.0) for c in unique
                                            for s in results[c.identity].summaries))
     report["versions"] = provenance()
@@ -336,27 +359,33 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
     allruns = pd.concat([t for k, t in tables.items() if k not in ("stiffness", "snapshots")], ignore_index=True)
     allruns = allruns[np.isclose(allruns["Y"], plan.Y)]
 
-    # Fig. 1 and the log-log slope of E(gamma) in the disordered phase
-    report["figures"]["fig1"] = fig1_energy(h, out)
+    # Fig. 1 and the log-log slope of E(gamma) in the disordered phase, from the means
+    # over the seeds at the gamma every seed ran (the coarse grid), with their seed errors
+    hm = seed_means(h)
+    hm = hm[hm["complete"]]
+    report["figures"]["fig1"] = fig1_energy(hm, out, formats=plan.formats)
     report["hysteresis_point"] = {"L": float(h["L"].iloc[0]), "C": float(h["C"].iloc[0])} \
         if h["L"].nunique() == 1 and h["C"].nunique() == 1 else None
+    report["hysteresis_seeds"] = int(hm["n_seeds"].max())
     slopes = []
-    for a, g in h[(h["direction"] == "up") & (h["phase"] == "disordered")].groupby("a"):
+    for a, g in hm[(hm["direction"] == "up") & (hm["phase"] == "disordered")].groupby("a"):
         s, se = loglog_slope(g["gamma"].to_numpy(), g["E"].to_numpy())
         slopes.append({"a": float(a), "slope": s, "slope_err": se, "n": len(g), "n_not_steady": _not_steady(g)})
     report["E_gamma_loglog_slope"] = slopes
-    report["E_over_a"] = e_over_a_spread(h)
+    report["E_over_a"] = e_over_a_spread(hm)
+    report["E_error_ratio"] = e_error_ratio(hm)
 
     # Fig. 2: state equation over every disordered run at the default stiffness
     fit = state_equation(allruns)
+    report["En_seed_scatter"] = en_seed_scatter(pd.concat([h, tables["phase"]], ignore_index=True))
     report["state_equation"] = fit.to_dict()
     report["C0"], report["C0_err"] = fit.C0, fit.C0_err
     resid = state_equation_residuals(allruns, fit)
     report["state_equation_residuals"] = residuals_by_C(resid)
-    report["figures"]["fig2"] = fig2_state(allruns, fit, resid, out)
+    report["figures"]["fig2"] = fig2_state(allruns, fit, resid, out, formats=plan.formats)
 
-    # Fig. 3
-    report["figures"]["fig3"] = fig3_moment(h, runs, out)
+    # Fig. 3: one chain's steps (the first seed), its M(t) traces beside them
+    report["figures"]["fig3"] = fig3_moment(first_seed(h), runs, out, formats=plan.formats)
     report["moment"] = moment_summary(h)
 
     # Figs. 4, 5
@@ -370,7 +399,7 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
                 report["figures"][fig] = fig_snapshot(
                     d / "dump.lammpstrj", out, fig,
                     rf"N = {int(r['N'])}, L = {r['L']:g}, a = {r['a']:g}, $\gamma$ = {gamma:g}: {r['phase']} "
-                    rf"($|\langle\Phi\rangle|$ = {abs(r['order']):.2f})")
+                    rf"($|\langle\Phi\rangle|$ = {abs(r['order']):.2f})", formats=plan.formats)
                 if movie and fig == "fig5":
                     from selfprop.analysis.movie import write_movie
 
@@ -389,7 +418,7 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
     report["gamma_c_hysteresis"] = [t.to_dict() for t in ensemble_transitions(h)]
     both = pd.concat([tables["phase"], h], ignore_index=True).drop_duplicates(subset=["chain", "direction", "gamma"])
     report["gamma_c_chains"] = [t.to_dict() for t in transitions(both)]
-    report["figures"]["fig6"] = fig6_phase([t.to_dict() for t in phase_trans], params, out)
+    report["figures"]["fig6"] = fig6_phase([t.to_dict() for t in phase_trans], params, out, formats=plan.formats)
     exps: dict[str, dict[str, list[dict[str, Any]]]] = {}
     laws, ranges, laws_all = {}, {}, {}
     for var in ("C", "L"):
@@ -404,14 +433,16 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
     report["scaling_law"] = laws
     report["scaling_law_ranges"] = ranges
     report["scaling_law_full_range"] = laws_all
-    report["figures"]["fig7"] = fig7_exponents(exps, out, ranges)
+    report["figures"]["fig7"] = fig7_exponents(exps, out, ranges, formats=plan.formats)
     report["trends"] = trends(report["gamma_c"])
 
     # stiffness sensitivity: gamma_c of the a = 1 hysteresis chain and C0 at other Y
     sens = []
     stiff = tables.get("stiffness")
     if stiff is not None:
-        base_rows = h[np.isclose(h["a"], 1.0)]
+        # the stiffness chains' seed (base_scene's)
+        base_rows = first_seed(h)
+        base_rows = base_rows[np.isclose(base_rows["a"], 1.0)]
         report["stiffness_point"] = {"L": float(base_rows["L"].iloc[0]), "C": float(base_rows["C"].iloc[0]),
                                      "a": 1.0} if len(base_rows) else None
         for Y, g in pd.concat([stiff, base_rows]).groupby("Y"):
@@ -434,6 +465,37 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
             sens.append(rec)
     report["stiffness_sensitivity"] = sens
     return report
+
+
+def first_seed(t: pd.DataFrame) -> pd.DataFrame:
+    """The rows of the table's first seed (all of them without a seed axis)."""
+    if "grid_seed" not in t or t["grid_seed"].isna().all():
+        return t
+    return t[t["grid_seed"] == t["grid_seed"].min()]
+
+
+def en_seed_scatter(t: pd.DataFrame) -> dict[str, Any] | None:
+    """The relative scatter of En across seeds (std / En) at the disordered coarse steps
+    that every seed of a point ran, against the state equation's error floor."""
+    m = seed_means(t)
+    g = m[m["complete"] & (m["phase"] == "disordered") & (m["n_seeds"] >= 2)]
+    rel = (g["En_err"] * np.sqrt(g["n_seeds"]) / g["En"].abs()).replace([np.inf, -np.inf], np.nan).dropna()
+    if not len(rel):
+        return None
+    return {"n": len(rel), "median": float(rel.median()), "max": float(rel.max()),
+            "floor": STATE_EQUATION_ERR_FLOOR}
+
+
+def e_error_ratio(hm: pd.DataFrame) -> dict[str, Any] | None:
+    """How the seed error of E compares with the within-run one over fig1's points (median
+    and range of seed_err / (within_err / sqrt(n))), gas and vortex apart."""
+    out: dict[str, Any] = {}
+    for phase in ("disordered", "vortex"):
+        g = hm[(hm["phase"] == phase) & (hm["n_seeds"] >= 2)]
+        r = (g["E_err"] / (g["E_within_err"] / np.sqrt(g["n_seeds"]))).replace([np.inf, -np.inf], np.nan).dropna()
+        if len(r):
+            out[phase] = {"n": len(r), "median": float(r.median()), "min": float(r.min()), "max": float(r.max())}
+    return out or None
 
 
 def _not_steady(rows: pd.DataFrame) -> int:

@@ -104,9 +104,13 @@ def chain_status(directory: Path, planned: dict[str, Any] | None) -> ChainStatus
     if not isinstance(steps, list):
         steps = sorted(p.name for p in directory.iterdir() if p.is_dir()) if directory.is_dir() else []
     point = (planned or record or {}).get("point") or {}
-    done = sum((directory / s / SUMMARY).is_file() for s in steps)
-    failed = [s for s in steps if (directory / s / FAILED).is_file() and not (directory / s / SUMMARY).is_file()]
-    status = ChainStatus(directory.name, point if isinstance(point, dict) else {}, "pending", len(steps), done)
+    same = record is not None and record.get("steps") == steps
+    # steps a settled leg left out (workflows/sweep.py settled) are not owed
+    skipped = set(record.get("skipped") or []) if same and record is not None else set()
+    owed = [s for s in steps if s not in skipped]
+    done = sum((directory / s / SUMMARY).is_file() for s in owed)
+    failed = [s for s in owed if (directory / s / FAILED).is_file() and not (directory / s / SUMMARY).is_file()]
+    status = ChainStatus(directory.name, point if isinstance(point, dict) else {}, "pending", len(owed), done)
     if lock_held(directory):
         status.state = "running"
     elif failed:
@@ -116,12 +120,12 @@ def chain_status(directory: Path, planned: dict[str, Any] | None) -> ChainStatus
             status.failure = (directory / failed[0] / FAILED).read_text(errors="replace")
         except OSError:
             status.failure = "FAILED"
-    elif steps and done == len(steps):
+    elif owed and done == len(owed):
         # the record of the last sweep that ran the chain says how many steps it found done
-        if record is not None and record.get("steps") == steps:
+        if same and record is not None:
             status.reused = int(record.get("reused") or 0)
-        status.state = "reused" if status.reused == len(steps) else "done"
-    elif record is not None and record.get("failure") and record.get("steps") == steps:
+        status.state = "reused" if status.reused == len(owed) else "done"
+    elif same and record is not None and record.get("failure"):
         # a chain that failed before any step ran (another process held it, say)
         status.state = "failed"
         status.failure, status.failed_dir = str(record["failure"]), record.get("failed_dir")

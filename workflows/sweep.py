@@ -78,6 +78,9 @@ class SweepSpec:
     #: refinement steps of the continuation near each transition, coarsest first
     #: (workflows/refine.py); empty: the values only
     refine: list[float] = field(default_factory=list)
+    #: end a leg once this many steps in a row lie clearly on the far side of its
+    #: transition (:func:`settled`); 0: every step runs
+    settle: int = 0
 
     def grid_points(self) -> list[dict[str, Any]]:
         keys = list(self.grid)
@@ -170,11 +173,11 @@ def sweep_from_dict(data: dict[str, Any], base_dir: Path | None = None) -> Sweep
     cont = data.get("continuation", {})
     if not isinstance(cont, dict):
         raise SceneError("continuation", cont, "must be a table", "write [continuation] key = ... values = [...]")
-    unknown = set(cont) - {"key", "values", "start", "stop", "step", "direction", "refine"}
+    unknown = set(cont) - {"key", "values", "start", "stop", "step", "direction", "refine", "settle"}
     if unknown:
         k = sorted(unknown)[0]
         raise SceneError(f"continuation.{k}", cont[k], "is not a continuation key",
-                         "valid: key, values, start, stop, step, direction, refine")
+                         "valid: key, values, start, stop, step, direction, refine, settle")
     key = cont.get("key", "contact.gamma")
     if not isinstance(key, str):
         raise SceneError("continuation.key", key, "must be a string", 'write key = "contact.gamma"')
@@ -185,7 +188,8 @@ def sweep_from_dict(data: dict[str, Any], base_dir: Path | None = None) -> Sweep
     if key_type(key).removesuffix(" | None") not in ("float", "int", "float | str"):
         raise SceneError("continuation.key", key, "is not a numeric scene key", 'continue along e.g. "contact.gamma"')
     refine = _refine_steps(cont.get("refine", []), key)
-    cont = {k: v for k, v in cont.items() if k != "refine"}
+    settle = _settle_steps(cont.get("settle", 0), key)
+    cont = {k: v for k, v in cont.items() if k not in ("refine", "settle")}
     direction = cont.get("direction", "up_down")
     if direction not in DIRECTIONS:
         raise SceneError("continuation.direction", direction, "is not allowed", f"use one of {', '.join(DIRECTIONS)}")
@@ -197,12 +201,25 @@ def sweep_from_dict(data: dict[str, Any], base_dir: Path | None = None) -> Sweep
     else:
         values = [float(_get(base_scene.to_dict(), key))]
     spec = SweepSpec(name=name, base=base_dict, grid=grid, key=key, values=values, direction=direction,
-                     refine=refine)
+                     refine=refine, settle=settle)
     runs = points * len(spec.sequence())
     if runs > MAX_SWEEP_RUNS:
         raise SceneError("grid", f"<{points} points>", f"gives {runs} runs with the continuation's "
                          f"{len(spec.sequence())} steps, more than {MAX_SWEEP_RUNS}", "sweep fewer values")
     return spec
+
+
+def _settle_steps(value: Any, key: str) -> int:
+    """``continuation.settle``: end a leg after this many clearly settled steps (0: off)."""
+    if value == 0:
+        return 0
+    if key != "contact.gamma":
+        raise SceneError("continuation.settle", value, f"ends a leg past a transition in contact.gamma, not {key}",
+                         'continue along "contact.gamma", or leave settle out')
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_CHAIN_STEPS:
+        raise SceneError("continuation.settle", value, "must be a whole number of steps >= 0",
+                         "write settle = 2 (or 0 to run every step)")
+    return value
 
 
 def _refine_steps(value: Any, key: str) -> list[float]:
@@ -279,6 +296,7 @@ class Chain:
     #: the state restart_in holds was made in this call: every step runs again
     stale: bool = False
     refine: tuple[float, ...] = ()  # SweepSpec.refine
+    settle: int = 0  # SweepSpec.settle
 
 
 #: what a continuation may not change along a chain: each step starts from its
@@ -324,7 +342,8 @@ def build_chains(spec: SweepSpec, root: Path, np_ranks: int = 1) -> list[Chain]:
                                  exc.fix) from None
         _check_continuation(spec, scenes)
         # the validated first scene, defaults filled in (a changed default is a changed chain)
-        cid = identity({"base": physics_of(scenes[0]), "key": spec.key, "seq": seq})
+        cid = identity({"base": physics_of(scenes[0]), "key": spec.key, "seq": seq,
+                        **({"settle": spec.settle} if spec.settle else {})})
         if cid in chains:
             continue
         steps = [Step(i, direction, value, scene, f"{cid}-{i:03d}")
@@ -334,7 +353,7 @@ def build_chains(spec: SweepSpec, root: Path, np_ranks: int = 1) -> list[Chain]:
         for st in steps:
             check_scene(st.scene, np_ranks, "run this sweep with --np 1, or pick another drive.driver")
         chains[cid] = Chain(cid, point, steps, root / "chains" / cid, np_ranks, spec.key,
-                            refine=tuple(spec.refine))
+                            refine=tuple(spec.refine), settle=spec.settle)
     return list(chains.values())
 
 
@@ -371,6 +390,8 @@ class ChainResult:
     wall_time_s: float = 0.0
     #: the chain's directory (ROOT/chains/ID of the sweep that built the chain)
     directory: str = ""
+    #: indices of the steps a settled leg left out (:func:`settled`)
+    skipped: list[int] = field(default_factory=list)
 
 
 #: called after each step of a chain: (chain identity, step index, whether it was reused)
@@ -395,7 +416,7 @@ def run_chain(chain: Chain, force: bool = False, on_step: OnStep | None = None) 
         write_json(chain.directory / CHAIN_RECORD, {
             "chain": chain.identity, "point": chain.point, "steps": [s.dirname for s in chain.steps],
             "done": len(res.summaries), "reused": res.reused, "failure": res.failure,
-            "failed_dir": res.failed_dir})
+            "failed_dir": res.failed_dir, "skipped": [chain.steps[i].dirname for i in res.skipped]})
         return res
 
 
@@ -408,7 +429,10 @@ def _run_chain_locked(chain: Chain, force: bool, t0: float, on_step: OnStep | No
     out: list[dict[str, Any]] = []
     reused = 0
     rerun = chain.stale
+    skipped: set[int] = set()
     for step in chain.steps:
+        if step.index in skipped:
+            continue
         d = chain.directory / step.dirname
         # once a step is run again, the later ones continue from a new restart file
         done = None if rerun else step_rundir(step, d).finished()
@@ -427,7 +451,38 @@ def _run_chain_locked(chain: Chain, force: bool, t0: float, on_step: OnStep | No
             if on_step:
                 on_step(chain.identity, step.index, False)
         prev = d / RESTART_NAME
-    return ChainResult(chain.identity, chain.point, out, reused, wall_time_s=time.perf_counter() - t0)
+        if chain.settle and settled([r for r in out if r["direction"] == step.direction], step.direction,
+                                    chain.settle):
+            skipped |= _left_out(chain.steps, step)
+    return ChainResult(chain.identity, chain.point, out, reused, wall_time_s=time.perf_counter() - t0,
+                       skipped=sorted(skipped))
+
+
+def settled(leg: list[dict[str, Any]], direction: str, n: int) -> bool:
+    """Whether a leg (its steps so far, in order) has crossed its transition, the vortex
+    appearing (up) or going (down), and its last ``n`` steps all lie clearly on the new
+    side: |<order>| beyond the threshold by Z sigma (analysis/steady.py's rule, which leaves
+    a step within Z sigma undetermined). The steps further along that leg would only
+    repeat the settled phase; a step near gamma_c, intermittent, is never clear enough."""
+    from selfprop.workflows.phase import clear_phase
+
+    target = "vortex" if direction == "up" else "disordered"
+    phases = [clear_phase(r.get("order"), r.get("order_err")) for r in leg]
+    first = next((i for i, p in enumerate(phases) if p == target), None)
+    if first is None or len(phases) < n:
+        return False
+    # a crossing: a step before the first one on the new side, or (down) the up leg's top
+    crossed = first > 0 or direction == "down"
+    return crossed and all(p == target for p in phases[-n:])
+
+
+def _left_out(steps: list[Step], at: Step) -> set[int]:
+    """The steps a leg settled at ``at`` leaves out: the rest of its leg, and for an up
+    leg the down steps at or above ``at``'s value (the down leg starts from ``at``)."""
+    out = {s.index for s in steps if s.index > at.index and s.direction == at.direction}
+    if at.direction == "up":
+        out |= {s.index for s in steps if s.direction == "down" and float(s.value) >= float(at.value) - 1e-9}
+    return out
 
 
 def _run_chain_safely(chain: Chain, force: bool, on_step: OnStep | None = None) -> ChainResult:
