@@ -175,7 +175,8 @@ def make_plan(mode: str) -> Plan:
         "state", base_scene(),
         {"disks.C": [0.15, 0.25, 0.35, 0.45, 0.55] if quick else [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7],
          # a = 5 at C = 0.15 overlaps beyond the guard (0.54 R at gamma = 1): these disks are too soft there
-         "drive.a": [0.5, 2.0], **({} if quick else {"box.L": [15.0, 20.0]}),
+         # one box: the phase diagram's disordered steps bring the other sizes
+         "drive.a": [0.5, 2.0],
          # C0's dependence on the stiffness (the full run only)
          **({} if quick else {"contact.Y": [3.0e4, Y_DEFAULT, 3.0e5]})},
         "contact.gamma", [1.0, 2.0] if quick else [1.0, 1.5, 2.0], "up")
