@@ -22,10 +22,12 @@ from selfprop.workflows.phase import (
     scaling_law_in_range,
 )
 from selfprop.workflows.report import (
+    floor_sentence,
     hysteresis_sentence,
     hysteresis_trend,
     packing_sentence,
     packing_trend,
+    seed_error_sentence,
     size_sentence,
     size_trend,
 )
@@ -153,6 +155,19 @@ def test_sentences_without_pairs_say_the_data_say_nothing() -> None:
                           (packing_trend(recs), packing_sentence)):
         assert res["n"] == 0
         assert "The data say nothing about whether" in sentence(res)
+
+
+def test_fig1_and_fig2_error_sentences_say_which_error_and_how_it_compares() -> None:
+    """The seed error of fig1 against the within-run one, and fig2's floor against the seed
+    scatter of En, as numbers from the report (not fixed text); one seed says so."""
+    ratio = {"disordered": {"n": 7, "median": 2.4, "min": 0.54, "max": 8.1}}
+    s = seed_error_sentence(3, ratio)
+    assert "mean of the 3 seeds" in s and "2.4 times (median; 0.54-8.1 over 7 points)" in s and "gas" in s
+    assert "within-run error" in seed_error_sentence(1, None)
+    assert "above the median of" in floor_sentence({"n": 28, "median": 0.018, "max": 0.049, "floor": 0.02})
+    assert "above the scatter" in floor_sentence({"n": 5, "median": 0.01, "max": 0.015, "floor": 0.02})
+    assert "below the scatter" in floor_sentence({"n": 5, "median": 0.03, "max": 0.04, "floor": 0.02})
+    assert floor_sentence(None) == ""
 
 
 def _tr(L: float, C: float, direction: str, gamma_c: float, err: float) -> Transition:
