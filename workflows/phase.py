@@ -31,7 +31,7 @@ from selfprop.ensemble import aggregate
 VORTEX_THRESHOLD = ORDER_THRESHOLD
 
 
-def clear_phase(order: float, order_err: float, threshold: float = VORTEX_THRESHOLD) -> str | None:
+def clear_phase(order: float | None, order_err: float | None, threshold: float = VORTEX_THRESHOLD) -> str | None:
     """'vortex' or 'disordered' where |<order>| lies beyond the threshold by Z sigma
     (analysis/steady.py's rule), None where it does not or the order is not finite."""
     if order is None or not np.isfinite(order):
@@ -398,7 +398,7 @@ def seed_means(table: pd.DataFrame, quantities: Sequence[str] = SEED_MEAN_QUANTI
     for k, g in t.groupby([*keys, "_gamma"], sort=False, dropna=False):
         cols = [c for c in (*quantities, *(f"{q}_err" for q in quantities), "steady") if c in g]
         stats = aggregate(g[cols].to_dict("records"), quantities)
-        rec: dict[str, Any] = dict(zip([*keys, "gamma"], k, strict=True))
+        rec: dict[str, Any] = dict(zip([*keys, "gamma"], tuple(k), strict=True))
         for q in quantities:
             s = stats[q]
             rec[q] = s["mean"]
@@ -676,7 +676,8 @@ class LocalExponent:
         return asdict(self)
 
 
-def local_exponents(trans: list[Transition], var: str, direction: str = "up") -> list[LocalExponent]:
+def local_exponents(trans: Sequence[Transition | EnsembleTransition], var: str,
+                    direction: str = "up") -> list[LocalExponent]:
     """The log-log slope of gamma_c between each pair of neighbouring grid values of ``var``
     at fixed other parameters, with the errors of both gamma_c propagated. Bounds (gamma_c
     outside the swept range) and transitions without an error give none."""
@@ -685,7 +686,7 @@ def local_exponents(trans: list[Transition], var: str, direction: str = "up") ->
     rows = [t for t in trans if t.direction == direction and t.found and gamma_c_error(t) > 0]
     grids = {v: grid_of([getattr(t, v) for t in rows]) for v in SCALING_VARS}
     others = [v for v in SCALING_VARS if v != var]
-    groups: dict[tuple[float, ...], dict[float, list[Transition]]] = {}
+    groups: dict[tuple[float, ...], dict[float, list[Transition | EnsembleTransition]]] = {}
     for t in rows:
         key = (*(grid_value(getattr(t, v), grids[v]) for v in others), t.Y)
         groups.setdefault(key, {}).setdefault(grid_value(getattr(t, var), grids[var]), []).append(t)
@@ -773,7 +774,7 @@ class RangedScalingLaw:
         return d
 
 
-def scaling_law_in_range(trans: list[Transition], direction: str = "up",
+def scaling_law_in_range(trans: Sequence[Transition | EnsembleTransition], direction: str = "up",
                          variables: tuple[str, ...] = ("L", "C")) -> RangedScalingLaw:
     """:func:`scaling_law` over the range of each of ``variables`` where consecutive local
     exponents agree within 2 sigma (:func:`constant_exponent_range`)."""
@@ -782,7 +783,7 @@ def scaling_law_in_range(trans: list[Transition], direction: str = "up",
         v: constant_exponent_range(local_exponents(trans, v, direction)) for v in variables}
     grids = {v: grid_of([getattr(t, v) for t in found]) for v in variables}
 
-    def inside(t: Transition) -> bool:
+    def inside(t: Transition | EnsembleTransition) -> bool:
         for v, r in ranges.items():
             x = grid_value(getattr(t, v), grids[v])
             if r is not None and not r.lo <= x <= r.hi:
