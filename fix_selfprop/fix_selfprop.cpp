@@ -1,6 +1,6 @@
 /* ----------------------------------------------------------------------
    fix ID group selfprop a [vmin V] [rest none | rest random SEED]
-                           [noise D_R seed SEED] [density C_STAR rc RC]
+                           [noise D_R seed SEED] [density C_STAR rc RC [every K]]
 
    F_i = m_i * a * v_i / |v_i| on every atom of the group.
 
@@ -27,8 +27,22 @@
    centre, sum_{j != i, r_ij < RC} pi r_j^2 / (pi RC^2): a whole disk counts when
    its centre is inside (the rule stays local and cheap), and disk i itself
    does not, so an isolated disk feels m_i a. The neighbours come from a full
-   neighbour list of cutoff RC (built by LAMMPS with the other lists); RC + skin
-   must lie within the ghost cutoff (comm_modify cutoff). Needs atom radii.
+   neighbour list of cutoff RC; RC + skin must lie within the ghost cutoff
+   (comm_modify cutoff). Needs atom radii.
+   With every K (default 1) f(C_i) is recomputed only on steps that are multiples
+   of K and held per atom in between: C_i changes on the time a disk needs to
+   move a fraction of its radius, hundreds of steps, while the pass over the
+   neighbours costs several times the rest of the drive. The list is then an
+   occasional one, built on the update steps only (and only when atoms were
+   reneighboured since), not with every reneighbouring. The schedule is keyed on
+   the step number, not on the steps since the run began, and the held factor
+   travels with its atom and is kept in restart files like theta, so a run split
+   into several (run N upto) or resumed from a restart repeats an unsplit one. A
+   disk with no held factor yet (the first run starting off the schedule, a disk
+   created later, a restart from a fix that kept no per-atom values) gets one at
+   once; a restart whose per-atom values do not match this fix's options is
+   refused. K = 1 recomputes every step from a perpetual list, with no per-atom
+   state: the fix as it was before every.
 
    The acceleration modulus a is mass independent, so the force uses the
    per-atom mass (rmass) when the atom style has one, else the per-type mass.
@@ -38,7 +52,8 @@
    ranks. Either way it is counted in the global vector's [1].
    Global scalar: injected power sum_i F_i . v_i (extensive), with the velocities
    the force was computed from (the half-step ones inside a Verlet run).
-   Global vector: [0] the same power, [1] number of atoms with |v| <= vmin.
+   Global vector: [0] the same power, [1] number of atoms with |v| <= vmin,
+   [2] sum of the modulus factors f_i over the group (1 each without density).
 ------------------------------------------------------------------------- */
 
 #include "fix_selfprop.h"
@@ -100,13 +115,14 @@ constexpr uint64_t NOISE_SALT_B = 0xBB67AE8584CAA73BULL;
 
 FixSelfProp::FixSelfProp(LAMMPS *lmp, int narg, char **arg) :
     Fix(lmp, narg, arg), accel(0.0), vmin(1.0e-7), rest_mode(REST_NONE), seed(0), rot_diff(0.0),
-    noise_seed(0), theta(nullptr), c_star(0.0), rc(0.0), list(nullptr), reduced_step(-1)
+    noise_seed(0), theta(nullptr), c_star(0.0), rc(0.0), density_every(1), occasional(0),
+    fheld(nullptr), nperatom(0), list(nullptr), reduced_step(-1)
 {
   if (narg < 4) utils::missing_cmd_args(FLERR, "fix selfprop", error);
 
   scalar_flag = 1;
   vector_flag = 1;
-  size_vector = 2;
+  size_vector = 3;
   global_freq = 1;
   extscalar = 1;
   extvector = 1;
@@ -158,33 +174,49 @@ FixSelfProp::FixSelfProp(LAMMPS *lmp, int narg, char **arg) :
       rc = utils::numeric(FLERR, arg[iarg + 3], false, lmp);
       if (rc <= 0.0) error->all(FLERR, "Fix selfprop density rc must be > 0, got {}", arg[iarg + 3]);
       iarg += 4;
+      if (iarg < narg && strcmp(arg[iarg], "every") == 0) {
+        if (iarg + 2 > narg) utils::missing_cmd_args(FLERR, "fix selfprop density every", error);
+        density_every = utils::inumeric(FLERR, arg[iarg + 1], false, lmp);
+        if (density_every < 1)
+          error->all(FLERR, "Fix selfprop density every K must be >= 1, got {}", arg[iarg + 1]);
+        iarg += 2;
+      }
     } else {
       error->all(FLERR, "Unknown fix selfprop keyword: {} (known: vmin, rest, noise, density)", arg[iarg]);
     }
   }
   if (c_star > 0.0 && !atom->radius_flag)
     error->all(FLERR, "Fix selfprop density requires atom attribute radius (atom_style sphere)");
+  if (c_star <= 0.0) density_every = 1;
+  // between the updates of the held factors the list is unused: building it with every
+  // reneighbouring costs more than the updates themselves (docs/explorations.md section 5)
+  occasional = density_every > 1;
   if (rot_diff > 0.0) {
     if (domain->dimension != 2) error->all(FLERR, "Fix selfprop noise needs a 2D simulation (dimension 2)");
+    nperatom++;
+  }
+  if (density_every > 1) nperatom++;
+  if (nperatom > 0) {
     restart_peratom = 1;
-    maxexchange = 1;
+    maxexchange = nperatom;
     FixSelfProp::grow_arrays(atom->nmax);
     atom->add_callback(Atom::GROW);
     atom->add_callback(Atom::RESTART);
-    for (int i = 0; i < atom->nlocal; i++) theta[i] = 0.0;
+    for (int i = 0; i < atom->nlocal; i++) FixSelfProp::set_arrays(i);
   }
 
-  local_tally[0] = local_tally[1] = 0.0;
-  global_tally[0] = global_tally[1] = 0.0;
+  local_tally[0] = local_tally[1] = local_tally[2] = 0.0;
+  global_tally[0] = global_tally[1] = global_tally[2] = 0.0;
 }
 
 FixSelfProp::~FixSelfProp()
 {
-  if (rot_diff > 0.0) {
+  if (nperatom > 0) {
     atom->delete_callback(id, Atom::GROW);
     atom->delete_callback(id, Atom::RESTART);
   }
   memory->destroy(theta);
+  memory->destroy(fheld);
 }
 
 int FixSelfProp::setmask()
@@ -208,7 +240,8 @@ void FixSelfProp::init()
     if (rc + neighbor->skin > ghost)
       error->all(FLERR, "Fix selfprop density rc {} + skin {} exceeds the ghost cutoff {}: use comm_modify cutoff {}",
                  rc, neighbor->skin, ghost, rc + neighbor->skin);
-    neighbor->add_request(this, NeighConst::REQ_FULL)->set_cutoff(rc);
+    neighbor->add_request(this, NeighConst::REQ_FULL | (occasional ? NeighConst::REQ_OCCASIONAL : 0))
+        ->set_cutoff(rc);
   }
 }
 
@@ -236,6 +269,25 @@ double FixSelfProp::packing_factor(int i) const
   }
   const double f = 1.0 - area / rc2 / c_star;
   return f > 0.0 ? f : 0.0;
+}
+
+void FixSelfProp::update_held_factors()
+{
+  const int *mask = atom->mask;
+  const int nlocal = atom->nlocal;
+  // due: every disk; off the schedule only those without a factor yet (usually none,
+  // so the list is not built for nothing)
+  const bool due = update->ntimestep % density_every == 0;
+  bool built = false;
+  for (int i = 0; i < nlocal; i++) {
+    if (!(mask[i] & groupbit) || (!due && fheld[i] >= 0.0)) continue;
+    if (occasional && !built) {
+      // LAMMPS builds it only when atoms were reneighboured since its last build
+      neighbor->build_one(list);
+      built = true;
+    }
+    fheld[i] = packing_factor(i);
+  }
 }
 
 void FixSelfProp::setup(int vflag)
@@ -282,12 +334,16 @@ void FixSelfProp::post_force(int /*vflag*/)
 
   double power = 0.0;
   double nrest = 0.0;
+  double fsum = 0.0;
+  if (fheld) update_held_factors();
 
   for (int i = 0; i < nlocal; i++) {
     if (!(mask[i] & groupbit)) continue;
     const double m = rmass ? rmass[i] : mass[type[i]];
     // firstneigh is indexed by the local atom, and a full list has a row for every owned one
-    const double fmag = c_star > 0.0 ? m * accel * packing_factor(i) : m * accel;
+    const double fi = fheld ? fheld[i] : (c_star > 0.0 ? packing_factor(i) : 1.0);
+    fsum += fi;
+    const double fmag = c_star > 0.0 ? m * accel * fi : m * accel;
     const double v2 = v[i][0] * v[i][0] + v[i][1] * v[i][1] + v[i][2] * v[i][2];
     if (v2 <= vmin2) {
       nrest += 1.0;
@@ -319,13 +375,14 @@ void FixSelfProp::post_force(int /*vflag*/)
   }
   local_tally[0] = power;
   local_tally[1] = nrest;
+  local_tally[2] = fsum;
   reduced_step = -1;
 }
 
 void FixSelfProp::reduce_tallies()
 {
   if (reduced_step == update->ntimestep) return;
-  MPI_Allreduce(local_tally, global_tally, 2, MPI_DOUBLE, MPI_SUM, world);
+  MPI_Allreduce(local_tally, global_tally, 3, MPI_DOUBLE, MPI_SUM, world);
   reduced_step = update->ntimestep;
 }
 
@@ -343,42 +400,52 @@ double FixSelfProp::compute_vector(int n)
 
 double FixSelfProp::memory_usage()
 {
-  return theta ? static_cast<double>(atom->nmax) * sizeof(double) : 0.0;
+  return static_cast<double>(atom->nmax) * nperatom * sizeof(double);
 }
 
 void FixSelfProp::grow_arrays(int nmax)
 {
-  memory->grow(theta, nmax, "selfprop:theta");
+  if (rot_diff > 0.0) memory->grow(theta, nmax, "selfprop:theta");
+  if (density_every > 1) memory->grow(fheld, nmax, "selfprop:fheld");
 }
 
 void FixSelfProp::copy_arrays(int i, int j, int /*delflag*/)
 {
-  theta[j] = theta[i];
+  if (theta) theta[j] = theta[i];
+  if (fheld) fheld[j] = fheld[i];
 }
 
 void FixSelfProp::set_arrays(int i)
 {
-  theta[i] = 0.0;
+  if (theta) theta[i] = 0.0;
+  if (fheld) fheld[i] = -1.0;
 }
 
 int FixSelfProp::pack_exchange(int i, double *buf)
 {
-  buf[0] = theta[i];
-  return 1;
+  int m = 0;
+  if (theta) buf[m++] = theta[i];
+  if (fheld) buf[m++] = fheld[i];
+  return m;
 }
 
 int FixSelfProp::unpack_exchange(int nlocal, double *buf)
 {
-  theta[nlocal] = buf[0];
-  return 1;
+  int m = 0;
+  if (theta) theta[nlocal] = buf[m++];
+  if (fheld) fheld[nlocal] = buf[m++];
+  return m;
 }
 
 int FixSelfProp::pack_restart(int i, double *buf)
 {
-  // LAMMPS's per-atom restart layout: the count of values first, this one included
-  buf[0] = 2;
-  buf[1] = theta[i];
-  return 2;
+  // LAMMPS's per-atom restart layout: the count of values first, this one included;
+  // then theta, then the held factor (a noise-only file keeps the layout it had)
+  int m = 1;
+  if (theta) buf[m++] = theta[i];
+  if (fheld) buf[m++] = fheld[i];
+  buf[0] = m;
+  return m;
 }
 
 void FixSelfProp::unpack_restart(int nlocal, int nth)
@@ -386,5 +453,12 @@ void FixSelfProp::unpack_restart(int nlocal, int nth)
   double **extra = atom->extra;
   int m = 0;
   for (int i = 0; i < nth; i++) m += static_cast<int>(extra[nlocal][m]);
-  theta[nlocal] = extra[nlocal][m + 1];
+  const int n = static_cast<int>(extra[nlocal][m]) - 1;
+  // a file from a fix with other options: which value is which cannot be told apart
+  if (n != nperatom)
+    error->one(FLERR, "Fix selfprop {}: the restart file keeps {} per-atom value(s), this fix {}: define it "
+               "with the noise and density every options the file was written with", id, n, nperatom);
+  m++;
+  if (theta) theta[nlocal] = extra[nlocal][m++];
+  if (fheld) fheld[nlocal] = extra[nlocal][m++];
 }

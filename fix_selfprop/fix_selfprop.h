@@ -28,7 +28,8 @@ class FixSelfProp : public Fix {
   double compute_vector(int) override;
   double memory_usage() override;
 
-  // the per-atom noise angle travels with its atom and is kept in restart files
+  // the per-atom noise angle and the held density factor travel with their atom and are
+  // kept in restart files
   void grow_arrays(int) override;
   void copy_arrays(int, int, int) override;
   void set_arrays(int) override;
@@ -36,8 +37,8 @@ class FixSelfProp : public Fix {
   int unpack_exchange(int, double *) override;
   int pack_restart(int, double *) override;
   void unpack_restart(int, int) override;
-  int size_restart(int) override { return 2; }
-  int maxsize_restart() override { return 2; }
+  int size_restart(int) override { return 1 + nperatom; }
+  int maxsize_restart() override { return 1 + nperatom; }
 
  private:
   double accel;    // acceleration modulus a (force / mass)
@@ -49,15 +50,20 @@ class FixSelfProp : public Fix {
   double *theta;          // per-atom angle of the force from the velocity direction
   double c_star;          // density drive: modulus a * max(0, 1 - C_local / c_star); 0: off
   double rc;              // radius of the disk C_local is measured in
+  int density_every;      // f(C_i) recomputed on steps that are multiples of this, held between
+  int occasional;         // the density list is built when the factors are updated (build_one)
+  double *fheld;          // per-atom f(C_i) of the last update (density_every > 1); < 0: not yet computed
+  int nperatom;           // per-atom values that travel with an atom: theta and/or fheld
   class NeighList *list;
 
   // local tallies of the last post_force, reduced over ranks only when asked
-  double local_tally[2];
-  double global_tally[2];
+  double local_tally[3];
+  double global_tally[3];
   bigint reduced_step;
 
   double random_angle(tagint tag, bigint step) const;
   double packing_factor(int i) const;
+  void update_held_factors();
   void reduce_tallies();
 };
 
