@@ -40,8 +40,8 @@ The drive F_i = m a v_i/|v_i| is ``fix selfprop a`` (mass taken per atom), or
 ``fix propel/self velocity m*a`` (a force, so the mass enters). Its two variants pass
 the scene's numbers through unchanged: ``drive.noise`` is the rotational diffusion
 coefficient D_r of ``fix selfprop ... noise D_r seed S`` (1/time in either unit system),
-``drive.density_c_star`` and ``drive.density_rc`` are ``density C_star rc R_c`` (a
-packing fraction and a length).
+``drive.density_c_star``, ``drive.density_rc`` and ``drive.density_every`` are
+``density C_star rc R_c every K`` (a packing fraction, a length and a number of steps).
 
 The data file's density column: LAMMPS 22Jul2025 ``read_data`` gives a sphere-style
 atom the mass density * (4/3) pi r^3 even in 2D (measured, tests/test_initial.py), so

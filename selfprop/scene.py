@@ -41,6 +41,9 @@ TRIANGULAR_MAX_C = math.pi / (2 * math.sqrt(3))
 DT_MIN_FRACTION = 5.0
 #: default time step: tc / DEFAULT_DT_FRACTION (justified by `selfprop accuracy`)
 DEFAULT_DT_FRACTION = 20.0
+#: default period, in steps, of the density drive's factor f(C_local) (measured in
+#: docs/explorations.md section 5: its observables move by less than their errors)
+DEFAULT_DENSITY_EVERY = 1
 #: the fastest dashpot decay rate (2*gamma for a pair) must be resolved: 2*gamma*dt <= this
 MAX_DAMPING_STEP = 0.5
 #: the same bound for fix gear3. Its corrector (coefficients for second-order equations)
@@ -157,6 +160,7 @@ class Drive:
     noise: float = 0.0  # rotational diffusion coefficient D_r of the force direction, 1/time
     density_c_star: float = 0.0  # density drive a max(0, 1 - C_local/C_star); 0: off
     density_rc: float = 2.0  # radius C_local is measured in (length)
+    density_every: int = DEFAULT_DENSITY_EVERY  # f(C_local) recomputed every this many steps, held between
 
 
 @dataclass
@@ -691,6 +695,7 @@ def validate(scene: Scene) -> None:
         raise SceneError("drive.density_c_star", dr.density_c_star,
                          f"is only implemented by driver = 'selfprop', not {dr.driver!r}",
                          'use driver = "selfprop" or density_c_star = 0')
+    _integer("drive.density_every", dr.density_every, minimum=1)
     if dr.density_c_star > 0 and dr.density_rc <= 2.0 * d.R:
         raise SceneError("drive.density_rc", dr.density_rc,
                          f"counts no neighbour: disk centres are at least 2R = {2.0 * d.R:g} apart",

@@ -210,9 +210,9 @@ def test_noisy_drive_arguments() -> None:
 def test_density_drive_arguments_and_ghost_cutoff() -> None:
     """drive.density_c_star/density_rc add 'density C_star rc R_c' and raise the ghost cutoff
     just above R_c + skin, which fix selfprop asks for."""
-    deck = commands(render(drive__density_c_star=0.6, drive__density_rc=2.5))
+    deck = commands(render(drive__density_c_star=0.6, drive__density_rc=2.5, drive__density_every=25))
     (line,) = [ln.split() for ln in deck if ln.split()[:2] == ["fix", "drive"]]
-    assert line[-4:] == ["density", "0.6", "rc", "2.5"]
+    assert line[-6:] == ["density", "0.6", "rc", "2.5", "every", "25"]
     skin = next(float(ln.split()[1]) for ln in deck if ln.split()[0] == "neighbor")
     (cut,) = [float(ln.split()[2]) for ln in deck if ln.split()[:2] == ["comm_modify", "cutoff"]]
     assert 0 < cut - (2.5 + skin) < 1e-5
