@@ -43,7 +43,7 @@ DT_MIN_FRACTION = 5.0
 DEFAULT_DT_FRACTION = 20.0
 #: default period, in steps, of the density drive's factor f(C_local) (measured in
 #: docs/explorations.md section 5: its observables move by less than their errors)
-DEFAULT_DENSITY_EVERY = 1
+DEFAULT_DENSITY_EVERY = 100
 #: the fastest dashpot decay rate (2*gamma for a pair) must be resolved: 2*gamma*dt <= this
 MAX_DAMPING_STEP = 0.5
 #: the same bound for fix gear3. Its corrector (coefficients for second-order equations)

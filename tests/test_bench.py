@@ -14,6 +14,7 @@ import pytest
 
 from selfprop.cli import main
 from selfprop.deck import render_deck
+from selfprop.scene import DEFAULT_DENSITY_EVERY
 from selfprop.timing import Timing, paired_ratio, paired_ratios, spread
 from selfprop.workflows.bench import common, drivers, mpi, report, rsa, scaling, sweep, tuning
 from selfprop.workflows.bench.alternate import alternating_deck
@@ -122,6 +123,27 @@ def test_alternating_deck_switches_only_what_differs() -> None:
         alternating_deck({"a": "pair_style zero 1\nrun 1\n", "b": "pair_style zero 2\nrun 1\n"}, 1, 1)
 
 
+def test_alternating_deck_sets_the_ghost_cutoff_and_variables_of_each_deck() -> None:
+    """The density drive's deck raises the ghost cutoff (given back as LAMMPS's default
+    for the others) and the no-drive deck defines P_in otherwise: each is set before
+    each run of its deck."""
+    common = "units lj\ncomm_modify vel yes\nread_data data.lmp\n"
+    decks = {
+        "plain": common + "fix drive all selfprop 1\nvariable P_in equal f_drive\nrun 10\n",
+        "density": common + "comm_modify cutoff 2.3\nfix drive all selfprop 1 density 0.8 rc 2\n"
+                            "variable P_in equal f_drive\nrun 10\n",
+        "none": common + "variable P_in equal 0.0\nrun 10\n",
+    }
+    text, sequence = alternating_deck(decks, 10, 1)
+    assert sequence == ["plain", "density", "none"]
+    lines = text.splitlines()
+    assert lines[lines.index("run             10"):] == [
+        "run             10",  # plain
+        "fix drive all selfprop 1 density 0.8 rc 2", "comm_modify cutoff 2.3", "run             10",  # density
+        "unfix           drive", "comm_modify     cutoff 0.0", "variable P_in equal 0.0", "run             10",  # none
+    ]
+
+
 def test_paired_ratio_is_the_median_of_run_by_run_ratios() -> None:
     def t(loop: float) -> Timing:
         return Timing(loop, 1.0, 10, 10, 1, 1, {}, 1.0, 0, 0)
@@ -138,9 +160,17 @@ def test_drivers(tmp_path: Path) -> None:
     rows = res["rows"]
     assert {(r["deck"], r["driver"]) for r in rows} == {
         *((d, v) for d in ("full", "kernel") for v in drivers.DRIVE_VARIANTS),
-        *(("kernel-alt", v) for v in ("none", "selfprop", "propel_self"))}
+        *(("kernel-alt", v) for v in ("none", "selfprop", "propel_self")),
+        *(("full-alt", v) for v in ("none", "selfprop", *drivers.SELFPROP_VARIANTS))}
+    alt = {r["driver"]: r for r in rows if r["deck"] == "full-alt"}
+    assert alt["selfprop"]["ratio_vs_selfprop"] == 1.0 and alt["selfprop_density_every1"]["density_every"] == 1
+    assert alt["selfprop_density"]["density_every"] == DEFAULT_DENSITY_EVERY
+    assert alt["selfprop"]["density_every"] is None
+    assert all(positive_or_nan(r["ratio_vs_selfprop"]) for r in alt.values())
     for r in rows:
         assert positive_or_nan(r["cpu_ns"]) and finite_positive(r["wall_ns"])
+        if r["deck"] == "full-alt":
+            continue
         assert positive_or_nan(r["ratio_vs_propel_self"])
         if r["driver"] == "propel_self" and not math.isnan(r["cpu_ns"]):
             assert r["ratio_vs_propel_self"] == 1.0
@@ -148,7 +178,8 @@ def test_drivers(tmp_path: Path) -> None:
             # a difference of two tiny timings: present, but may be NaN when a CPU time
             # could not be read (as cpu_ns above)
             assert isinstance(r["drive_cpu_ns"], float)
-    assert "selfprop / propel_self" in report.format_result(res)
+    text = report.format_result(res)
+    assert "selfprop / propel_self" in text and f"density drive (every {DEFAULT_DENSITY_EVERY}) / plain drive" in text
 
 
 def test_scaling_and_memory(tmp_path: Path) -> None:

@@ -10,10 +10,12 @@ from selfprop.timing import Timing, parse_timings, run_timed
 from selfprop.workflows.bench.common import link_data
 
 #: commands that set a run's parameters and may be given again between runs
-SETTINGS = ("neighbor", "neigh_modify", "atom_modify", "thermo", "thermo_style", "thermo_modify")
+#: ("comm_modify cutoff" apart from the deck's other comm_modify: the density drive raises it)
+SETTINGS = ("neighbor", "neigh_modify", "atom_modify", "thermo", "thermo_style", "thermo_modify",
+            "comm_modify cutoff")
 #: what LAMMPS uses where a deck leaves a setting out (sort every 1000 steps, bins of
-#: half the neighbour cutoff)
-DEFAULTS = {"atom_modify": "atom_modify     sort 1000 0.0"}
+#: half the neighbour cutoff, ghosts out to the pair cutoff + skin)
+DEFAULTS = {"atom_modify": "atom_modify     sort 1000 0.0", "comm_modify cutoff": "comm_modify     cutoff 0.0"}
 
 
 def _key(line: str) -> tuple[str, ...] | None:
@@ -22,6 +24,8 @@ def _key(line: str) -> tuple[str, ...] | None:
         return None
     if tok[0] in ("fix", "compute", "variable") and len(tok) > 1:
         return (tok[0], tok[1])
+    if tok[:2] == ["comm_modify", "cutoff"] and len(tok) == 3:
+        return ("comm_modify cutoff",)
     if tok[0] in SETTINGS:
         return (tok[0],)
     return ("line", line.strip())
@@ -38,8 +42,9 @@ def alternating_deck(decks: dict[str, str], segment_steps: int, rounds: int) -> 
     """One input that runs every deck of ``decks`` in turn, segment_steps steps each time,
     for ``rounds`` rounds (order rotated each round, reversed every other), switching
     between them with the commands in which they differ: settings given again, fixes
-    redefined or unfixed. Variables and computes are defined once (they cost nothing
-    until read). Returns the input and the deck name of each of its runs, in order.
+    redefined or unfixed, variables the decks define differently defined again. Other
+    variables and computes are defined once (they cost nothing until read). Returns
+    the input and the deck name of each of its runs, in order.
 
     Why: neighbouring segments a fraction of a second apart see the same machine load,
     so the ratio of two decks' loop times, segment by segment, is far less noisy than
@@ -55,15 +60,19 @@ def alternating_deck(decks: dict[str, str], segment_steps: int, rounds: int) -> 
         order += [k for k in keyed[n] if k not in order]
     toggled = [k for k in order if (k[0] == "fix" or k[0] in SETTINGS)
                and len({keyed[n].get(k) for n in names}) > 1]
+    # a variable two decks define differently is defined again before each run of a deck
+    # that has it (the plain deck's P_in = 0 against a drive's f_drive); one deck's alone
+    # is defined once
+    redefined = [k for k in order if k[0] == "variable" and len({keyed[n][k] for n in names if k in keyed[n]}) > 1]
     head = list(heads[base])
     for k in order:
-        if k in toggled or k in keyed[base]:
+        if k in toggled or k in redefined or k in keyed[base]:
             continue
         defs = {keyed[n][k] for n in names if k in keyed[n]}
         if k[0] not in ("variable", "compute") or len(defs) > 1:
             raise ValueError(f"decks differ in {' '.join(k)}, which cannot change between runs")
         head.append(defs.pop())
-    current = {k: keyed[base].get(k) for k in toggled}
+    current = {k: keyed[base].get(k) for k in toggled + redefined}
     out, sequence = list(head), []
     for r in range(rounds):
         shift = r % len(names)
@@ -83,6 +92,11 @@ def alternating_deck(decks: dict[str, str], segment_steps: int, rounds: int) -> 
                 else:
                     out.append(want)
                 current[k] = want
+            for k in redefined:
+                want = keyed[n].get(k)
+                if want is not None and want != current[k]:
+                    out.append(want)
+                    current[k] = want
             out.append(f"run             {segment_steps}")
             sequence.append(n)
     return "\n".join(out) + "\n", sequence

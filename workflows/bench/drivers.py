@@ -15,6 +15,14 @@ from selfprop.workflows.bench.alternate import run_alternating
 from selfprop.workflows.bench.common import bench_scene, deck_text, finish, make_case, start, steps_for, write_state
 
 DRIVE_VARIANTS = ("none", "selfprop", "propel_self", "addforce", "python_callback")
+#: fix selfprop's own variants, each the plain drive plus these scene keys: the noise and
+#: the density drive of docs/explorations.md sections 3-5, the density drive at its
+#: default period (drive.density_every) and at every step
+SELFPROP_VARIANTS: dict[str, dict[str, Any]] = {
+    "selfprop_noise": {"drive.noise": 0.5},
+    "selfprop_density": {"drive.density_c_star": 0.8, "drive.density_rc": 2.0},
+    "selfprop_density_every1": {"drive.density_c_star": 0.8, "drive.density_rc": 2.0, "drive.density_every": 1},
+}
 #: integrator + drive on free disks (templates/bench_kernel.lmp.j2)
 KERNEL_TEMPLATE = "bench_kernel.lmp.j2"
 
@@ -38,7 +46,37 @@ def kernel_deck(scene: Scene, steps: int, copies: int = 1, tag: str = "") -> str
 def _drive_scene(n: int, variant: str) -> Scene:
     if variant == "none":
         return bench_scene(n, a=0.0)
+    if variant in SELFPROP_VARIANTS:
+        return bench_scene(n).with_updates(SELFPROP_VARIANTS[variant])
     return bench_scene(n, driver=variant)
+
+
+def _alternating_rows(n: int, decks: str, times: dict[str, list[Any]], names: Sequence[str]) -> list[dict[str, Any]]:
+    """Rows of the production decks that took turns in one process: each one's cost per
+    disk-step, its ratio to the plain drive's, segment by segment, and the drive's own
+    cost over no drive (the same ratio of the drive alone)."""
+    base, plain = times["none"], times["selfprop"]
+    plain_drive = [t.cpu_ns - b.cpu_ns for t, b in zip(plain, base, strict=True)]
+    rows = []
+    for v in names:
+        ts = times[v]
+        scene = _drive_scene(n, v)
+        ratios = paired_ratios(ts, plain)
+        row: dict[str, Any] = {
+            "N": n, "deck": decks, "driver": v, "steps": ts[0].steps,
+            "density_every": scene.drive.density_every if scene.drive.density_c_star > 0 else None,
+            "cpu_ns": median(t.cpu_ns for t in ts), "wall_ns": median(t.wall_ns for t in ts),
+            "modify_frac": median(t.sections.get("Modify", math.nan) / t.loop_s for t in ts),
+            "neigh_frac": median(t.sections.get("Neigh", math.nan) / t.loop_s for t in ts),
+            "ratio_vs_selfprop": median(ratios), "ratio_vs_selfprop_range": spread(ratios),
+        }
+        if v != "none":
+            drive = [t.cpu_ns - b.cpu_ns for t, b in zip(ts, base, strict=True)]
+            dr = [x / y if y > 0 else math.nan for x, y in zip(drive, plain_drive, strict=True)]
+            row.update({"drive_cpu_ns": median(drive), "drive_ratio_vs_selfprop": median(dr),
+                        "drive_ratio_vs_selfprop_range": spread(dr)})
+        rows.append(row)
+    return rows
 
 
 #: drivers whose per-disk cost is tens of times the others': fewer steps, one copy
@@ -57,7 +95,11 @@ def bench_drivers(workdir: Path, sizes: Sequence[int] = (400, 25_000), *, v_rms:
       (:func:`kernel_deck`), so that the drive dominates the loop;
     * ``kernel-alt``: the kernel decks of no drive, selfprop and propel_self taking
       turns in one process, alt_rounds segments each (:func:`run_alternating`): the
-      least noisy of the three on a shared machine.
+      least noisy of the three on a shared machine;
+    * ``full-alt``: the production decks of no drive, the plain selfprop drive and its
+      variants (SELFPROP_VARIANTS: noise, density drive) taking turns in one process,
+      each with its ratio to the plain drive (the density drive needs the contacts'
+      neighbour lists, so it has no kernel deck).
 
     ``drive_cpu_ns`` is the cost over the baseline per disk-step and per drive copy. The
     slow drivers run slow_divisor times fewer steps and one copy (all compared per
@@ -90,6 +132,13 @@ def bench_drivers(workdir: Path, sizes: Sequence[int] = (400, 25_000), *, v_rms:
             times.update({f"kernel-alt-{v}": ts for v, ts in run_alternating(
                 root / "kernel-alternating", decks, data, segment_steps=steps, rounds=alt_rounds).items()})
             copies.update({f"kernel-alt-{v}": 1 if v == "none" else kernel_copies for v in alt})
+        if "selfprop" in variants and "none" in variants:
+            full_alt = ["none", "selfprop", *SELFPROP_VARIANTS]
+            every = bench_scene(n).run.thermo_every  # a segment's last step prints thermo
+            steps = -(-steps_for(disk_steps / alt_rounds, n, 100) // every) * every
+            # the plain drive first: the base deck whose lines the others change
+            decks = {v: deck_text(_drive_scene(n, v), steps) for v in ["selfprop", *full_alt[:1], *full_alt[2:]]}
+            alt_times = run_alternating(root / "full-alternating", decks, data, segment_steps=steps, rounds=alt_rounds)
         for deck in ("full", "kernel", "kernel-alt"):
             base = times.get(f"{deck}-none")
             ref = times.get(f"{deck}-propel_self")
@@ -117,6 +166,8 @@ def bench_drivers(workdir: Path, sizes: Sequence[int] = (400, 25_000), *, v_rms:
                         row["drive_ratio_vs_propel_self"] = median(dr)
                         row["drive_ratio_range"] = spread(dr)
                 rows.append(row)
+        if "selfprop" in variants and "none" in variants:
+            rows += _alternating_rows(n, "full-alt", alt_times, full_alt)
     res["rows"] = rows
     res["repeats"] = repeats
     res["v_rms"] = v_rms

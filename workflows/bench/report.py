@@ -15,6 +15,7 @@ TARGETS = {
     "sweep_speedup": 1.8,
     "run_overhead": 0.05,
     "rsa_1e5_s": 10.0,
+    "density_vs_plain": 1.10,  # issue 16: the density drive's run within 10 % of the plain drive's
 }
 
 
@@ -45,15 +46,29 @@ def format_result(res: dict[str, Any]) -> str:
     out = [head]
     rows = res["rows"]
     if name == "drivers":
-        out.append(table(rows, ["N", "deck", "driver", "copies", "steps", "cpu_ns", "wall_ns", "modify_frac",
-                                "ratio_vs_propel_self", "ratio_range", "drive_cpu_ns",
-                                "drive_ratio_vs_propel_self", "drive_ratio_range"]))
-        for r in rows:
+        drivers = [r for r in rows if r["deck"] != "full-alt"]
+        out.append(table(drivers, ["N", "deck", "driver", "copies", "steps", "cpu_ns", "wall_ns", "modify_frac",
+                                   "ratio_vs_propel_self", "ratio_range", "drive_cpu_ns",
+                                   "drive_ratio_vs_propel_self", "drive_ratio_range"]))
+        for r in drivers:
             if r["driver"] == "selfprop":
                 out.append(f"selfprop / propel_self, N = {r['N']}, {r['deck']} deck: total "
                            f"{_fmt(r.get('ratio_vs_propel_self'))}, drive alone "
                            f"{_fmt(r.get('drive_ratio_vs_propel_self'))} "
                            f"(target <= {TARGETS['selfprop_vs_propel_self']})")
+        variants = [r for r in rows if r["deck"] == "full-alt"]
+        if variants:
+            out.append("fix selfprop's variants against the plain drive, production decks taking turns in one "
+                       "process (cost per disk-step; the drive alone is the cost over no drive):")
+            out.append(table(variants, ["N", "driver", "density_every", "steps", "cpu_ns", "modify_frac",
+                                        "neigh_frac", "ratio_vs_selfprop", "ratio_vs_selfprop_range",
+                                        "drive_cpu_ns", "drive_ratio_vs_selfprop", "drive_ratio_vs_selfprop_range"]))
+            for r in variants:
+                if r["driver"] == "selfprop_density":
+                    out.append(f"density drive (every {r['density_every']}) / plain drive, N = {r['N']}: run "
+                               f"{_fmt(r['ratio_vs_selfprop'])} ({r['ratio_vs_selfprop_range']}), drive alone "
+                               f"{_fmt(r.get('drive_ratio_vs_selfprop'))} "
+                               f"(target: run <= {TARGETS['density_vs_plain']})")
     elif name == "scaling":
         out.append(table(rows, ["N", "steps", "repeats", "cpu_ns", "wall_ns", "neigh_builds", "lammps_mb",
                                 "max_rss_mb", "lammps_bytes_per_disk", "rss_bytes_per_disk", "data_file_s",
