@@ -116,7 +116,7 @@ constexpr uint64_t NOISE_SALT_B = 0xBB67AE8584CAA73BULL;
 FixSelfProp::FixSelfProp(LAMMPS *lmp, int narg, char **arg) :
     Fix(lmp, narg, arg), accel(0.0), vmin(1.0e-7), rest_mode(REST_NONE), seed(0), rot_diff(0.0),
     noise_seed(0), theta(nullptr), c_star(0.0), rc(0.0), density_every(1), occasional(0),
-    fheld(nullptr), nperatom(0), list(nullptr), reduced_step(-1)
+    fheld(nullptr), fheld_unset(true), nperatom(0), list(nullptr), reduced_step(-1)
 {
   if (narg < 4) utils::missing_cmd_args(FLERR, "fix selfprop", error);
 
@@ -198,6 +198,7 @@ FixSelfProp::FixSelfProp(LAMMPS *lmp, int narg, char **arg) :
   if (density_every > 1) nperatom++;
   if (nperatom > 0) {
     restart_peratom = 1;
+    create_attribute = 1;    // a disk created later gets set_arrays: theta 0, no held factor
     maxexchange = nperatom;
     FixSelfProp::grow_arrays(atom->nmax);
     atom->add_callback(Atom::GROW);
@@ -275,9 +276,12 @@ void FixSelfProp::update_held_factors()
 {
   const int *mask = atom->mask;
   const int nlocal = atom->nlocal;
-  // due: every disk; off the schedule only those without a factor yet (usually none,
-  // so the list is not built for nothing)
+  // due: every disk; off the schedule only those without a factor yet, looked for only
+  // after disks were created or read back (a pass over the disks every step costs a few
+  // per cent of the plain drive)
   const bool due = update->ntimestep % density_every == 0;
+  if (!due && !fheld_unset) return;
+  fheld_unset = false;
   bool built = false;
   for (int i = 0; i < nlocal; i++) {
     if (!(mask[i] & groupbit) || (!due && fheld[i] >= 0.0)) continue;
@@ -419,6 +423,7 @@ void FixSelfProp::set_arrays(int i)
 {
   if (theta) theta[i] = 0.0;
   if (fheld) fheld[i] = -1.0;
+  fheld_unset = true;
 }
 
 int FixSelfProp::pack_exchange(int i, double *buf)
@@ -433,7 +438,11 @@ int FixSelfProp::unpack_exchange(int nlocal, double *buf)
 {
   int m = 0;
   if (theta) theta[nlocal] = buf[m++];
-  if (fheld) fheld[nlocal] = buf[m++];
+  if (fheld) {
+    fheld[nlocal] = buf[m++];
+    // a disk created and moved to this rank before its first update
+    if (fheld[nlocal] < 0.0) fheld_unset = true;
+  }
   return m;
 }
 
@@ -461,4 +470,5 @@ void FixSelfProp::unpack_restart(int nlocal, int nth)
   m++;
   if (theta) theta[nlocal] = extra[nlocal][m++];
   if (fheld) fheld[nlocal] = extra[nlocal][m++];
+  fheld_unset = true;
 }

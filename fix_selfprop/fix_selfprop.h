@@ -53,6 +53,7 @@ class FixSelfProp : public Fix {
   int density_every;      // f(C_i) recomputed on steps that are multiples of this, held between
   int occasional;         // the density list is built when the factors are updated (build_one)
   double *fheld;          // per-atom f(C_i) of the last update (density_every > 1); < 0: not yet computed
+  bool fheld_unset;       // some disk may lack a held factor (new, or read back): look off the schedule
   int nperatom;           // per-atom values that travel with an atom: theta and/or fheld
   class NeighList *list;
 

@@ -140,6 +140,17 @@ write_dump all custom end.txt id x y vx vy fx fy modify sort id format float %.1
         np.testing.assert_allclose(b[key], a[key], rtol=0, atol=1e-9 * np.abs(a[key]).max(), err_msg=key)
 
 
+def test_disk_created_off_the_schedule_gets_a_factor_at_once(lmp_instance: Any) -> None:
+    """every 5: a lone disk created at step 2 is driven with f = 1 from the setup of the
+    next run, before the next update (a disk without a held factor gets one at once)."""
+    lmp, rc = lmp_instance, 2.5
+    _forces(lmp, hexagonal(1.2, 4, (10.0, 10.0)), f"2.0 density 0.9 rc {rc} every 5", comm=rc + 0.5, steps=2)
+    n = lmp.get_natoms()
+    lmp.commands_string(f"create_atoms 1 single 25.0 25.0 0\nset atom {n + 1} vx 0.0 vy 1.0 vz 0 mass 1.0")
+    lmp.command("run 0")
+    assert by_id(lmp, "f")[n].tolist()[:2] == [0.0, 2.0]
+
+
 def _jammed_deck(drive: str, tail: str, read: str = "") -> str:
     """A jittered lattice at C = 0.52 with random velocities, contacts and the drive; read
     (a restart file) replaces the lattice."""
