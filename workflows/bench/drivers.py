@@ -135,7 +135,10 @@ def bench_drivers(workdir: Path, sizes: Sequence[int] = (400, 25_000), *, v_rms:
         if "selfprop" in variants and "none" in variants:
             full_alt = ["none", "selfprop", *SELFPROP_VARIANTS]
             every = bench_scene(n).run.thermo_every  # a segment's last step prints thermo
-            steps = -(-steps_for(disk_steps / alt_rounds, n, 100) // every) * every
+            # at least 10 updates of the density drive's held factors per segment, so that
+            # each segment pays its share of them
+            lo = 10 * _drive_scene(n, "selfprop_density").drive.density_every
+            steps = -(-steps_for(disk_steps / alt_rounds, n, lo) // every) * every
             # the plain drive first: the base deck whose lines the others change
             decks = {v: deck_text(_drive_scene(n, v), steps) for v in ["selfprop", *full_alt[:1], *full_alt[2:]]}
             alt_times = run_alternating(root / "full-alternating", decks, data, segment_steps=steps, rounds=alt_rounds)
