@@ -274,7 +274,6 @@ double FixSelfProp::packing_factor(int i) const
 
 void FixSelfProp::update_held_factors()
 {
-  const int *mask = atom->mask;
   const int nlocal = atom->nlocal;
   // due: every disk; off the schedule only those without a factor yet, looked for only
   // after disks were created or read back (a pass over the disks every step costs a few
@@ -284,7 +283,8 @@ void FixSelfProp::update_held_factors()
   fheld_unset = false;
   bool built = false;
   for (int i = 0; i < nlocal; i++) {
-    if (!(mask[i] & groupbit) || (!due && fheld[i] >= 0.0)) continue;
+    // every disk, in the group or not: one that joins a dynamic group holds a factor already
+    if (!due && fheld[i] >= 0.0) continue;
     if (occasional && !built) {
       // LAMMPS builds it only when atoms were reneighboured since its last build
       neighbor->build_one(list);
