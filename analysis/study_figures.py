@@ -137,7 +137,8 @@ def fig1_energy(h: pd.DataFrame, out: Path, *, formats: Sequence[str] = FORMATS)
     axes[1].set_ylabel(r"$E/a$")
     h0, _ = axes[0].get_legend_handles_labels()
     mixed = bool((h["phase"] == "mixed").any())
-    axes[0].legend(handles=h0 + _phase_legend(axes[0], mixed=mixed), ncol=2, loc="upper right", fontsize=7.5)
+    # below the panels: inside, the legend of three values of a covers the a = 5 branch
+    fig.legend(handles=h0 + _phase_legend(axes[0], mixed=mixed), ncol=5, loc="outside lower center", fontsize=7.5)
     axes[1].legend(loc="lower left")
     n = int(h["n_seeds"].max()) if "n_seeds" in h else 1
     bars = rf"mean of {n} seeds, bars 2$\sigma$ of the seed scatter" if n > 1 else r"bars 2$\sigma$"
