@@ -368,8 +368,10 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
     report["hysteresis_point"] = {"L": float(h["L"].iloc[0]), "C": float(h["C"].iloc[0])} \
         if h["L"].nunique() == 1 and h["C"].nunique() == 1 else None
     report["hysteresis_seeds"] = int(hm["n_seeds"].max())
+    # the slope over every seed's disordered up steps, refined ones included (the scatter of
+    # the runs about the line is its error): the seed means alone leave two gas steps at a = 5
     slopes = []
-    for a, g in hm[(hm["direction"] == "up") & (hm["phase"] == "disordered")].groupby("a"):
+    for a, g in h[(h["direction"] == "up") & (h["phase"] == "disordered")].groupby("a"):
         s, se = loglog_slope(g["gamma"].to_numpy(), g["E"].to_numpy())
         slopes.append({"a": float(a), "slope": s, "slope_err": se, "n": len(g), "n_not_steady": _not_steady(g)})
     report["E_gamma_loglog_slope"] = slopes
