@@ -103,6 +103,12 @@ def test_refined_sweep_runs_continues_and_is_reused(tmp_path: Path) -> None:
     assert f"read_restart    {start}/" in deck
     fine_up = transition(rows, "up", threshold)
     assert fine_up is not None and lo <= fine_up.bracket[0] < fine_up.bracket[1] <= hi
+    # selfprop status sees the coarse chain and every level's legs as the sweep's plan
+    from selfprop.workflows.status import sweep_status
+
+    st = sweep_status(tmp_path)
+    assert len(st.chains) == 1 + len(done.legs)
+    assert all(c.planned and c.state in ("done", "reused") for c in st.chains)
     # a rerun reuses the coarse and the refined steps
     again = run_refined([chain], workers=1, progress=False, threshold=threshold)
     assert again.results[0].reused == len(res.summaries)

@@ -197,6 +197,8 @@ def run_refined(chains: list[Chain], *, force: bool = False, workers: int | None
     out = Refined(coarse)
     depth = max((len(c.refine) for c in chains), default=0)
     settled: set[tuple[str, str]] = set()
+    # the sweep's PLAN (selfprop status) lists the coarse chains and every level's legs
+    planned = list(chains)
     for level in range(depth):
         legs: list[Chain] = []
         parent: dict[str, Chain] = {}
@@ -212,8 +214,9 @@ def run_refined(chains: list[Chain], *, force: bool = False, workers: int | None
                 parent[leg.identity] = c
         if not legs:
             break
+        planned += legs
         results = execute_chains(legs, force=force, workers=workers, scheduler=scheduler, progress=progress,
-                                 on_result=on_result)
+                                 on_result=on_result, plan=planned)
         for leg, res in zip(legs, results, strict=True):
             c = parent[leg.identity]
             owner = merged[c.identity]

@@ -629,9 +629,12 @@ class SweepResult:
 
 def execute_chains(chains: list[Chain], *, force: bool = False, workers: int | None = None,
                    scheduler: str | None = None, progress: bool = True,
-                   on_result: Callable[[ChainResult], None] | None = None) -> list[ChainResult]:
+                   on_result: Callable[[ChainResult], None] | None = None,
+                   plan: list[Chain] | None = None) -> list[ChainResult]:
     """Run chains on a local process pool (or a dask cluster); results in input order.
-    The costliest chains (disks x steps) start first, which balances the pool."""
+    The costliest chains (disks x steps) start first, which balances the pool. ``plan``:
+    every chain of the sweep call, for its PLAN file, when these are only some (the
+    refined legs of one level, workflows/refine.py)."""
     import os
 
     if workers is None:
@@ -639,7 +642,7 @@ def execute_chains(chains: list[Chain], *, force: bool = False, workers: int | N
         workers = max(1, (os.cpu_count() or 1) // np_ranks)
     order = {c.identity: i for i, c in enumerate(chains)}
     by_cost = sorted(chains, key=lambda c: -sum(step_cost(s.scene) for s in c.steps))
-    write_plan(chains)
+    write_plan(plan if plan is not None else chains)
     bar = SweepProgress(chains, enabled=progress)
     results: list[ChainResult] = []
     try:
