@@ -7,12 +7,15 @@ All runs share one protocol per gamma step (t_equil = 10 transient, then t_measu
 measurement), so that the quick and the full reproduction measure the same quantity
 and the full one can confirm the quick one. The sweeps:
 
-* hysteresis -- L = 15, C = 0.45, a in {0.1, 1, 5}: gamma up then down (Figs. 1, 3);
+* hysteresis -- L = 15, C = 0.45, a in {0.1 (full), 1, 5} x three seeds, on the phase
+  diagram's grid (at its a, its own chains): E(gamma) as seed means (Figs. 1, 3);
 * phase, phase_dense -- L x C x a x seed, gamma up then down in steps of 2, refined to 0.25
-  near each transition: gamma_c on both legs, the mean over three seeds (Fig. 6); RSA
+  near each transition until the seeds' scatter dominates, each leg ending two clear steps
+  past its transition: gamma_c on both legs, the mean over three seeds (Fig. 6); RSA
   starts up to C = 0.45, the triangular lattice above;
-* state -- C from 0.1 (0.15) to 0.55 or 0.7 at low gamma, a in {0.5, 2}, three Y: En against 1/C (Fig. 2);
-* stiffness -- the hysteresis chain at a = 1 for other Y: sensitivity of gamma_c and C0;
+* state -- C from 0.1 (0.15) to 0.55 or 0.7 at low gamma, a in {0.5, 2}, three Y in the
+  full run: En against 1/C (Fig. 2);
+* stiffness -- the a = 1 hysteresis chain (seed 1) at other Y: sensitivity of gamma_c and C0;
 * snapshots -- N = 400, L = 25, a = 1, gamma = 1 and 5, fresh starts with a dump (Figs. 4, 5).
 
 Disordered runs of every sweep feed the state equation.
@@ -148,7 +151,8 @@ def make_plan(mode: str) -> Plan:
     (quick: 0.3 to 0.75 at L = 15, a = 1), three seeds per point, gamma from 1 to 11 in steps
     of 2 refined to 0.25 near each transition; C <= RSA_C_MAX starts from RSA ("phase"),
     denser boxes from the triangular lattice ("phase_dense"). The hysteresis chains of
-    fig1 and fig3 keep a uniform grid (1 quick, 0.5 full) with the same final refinement."""
+    fig1 and fig3 (L = 15, C = 0.45) have the same grid and seeds, so that at the phase
+    diagram's a they are its chains; a = 5 adds three."""
     if mode == "smoke":
         return smoke_plan()
     if mode not in ("quick", "full"):
@@ -380,7 +384,10 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
 
     # Fig. 2: state equation over every disordered run at the default stiffness
     fit = state_equation(allruns)
-    report["En_seed_scatter"] = en_seed_scatter(pd.concat([h, tables["phase"]], ignore_index=True))
+    # the hysteresis chains at the phase diagram's a are its own: counted once
+    ph = tables["phase"]
+    report["En_seed_scatter"] = en_seed_scatter(pd.concat([ph, h[~h["chain"].isin(ph["chain"])]],
+                                                          ignore_index=True))
     report["state_equation"] = fit.to_dict()
     report["C0"], report["C0_err"] = fit.C0, fit.C0_err
     resid = state_equation_residuals(allruns, fit)
