@@ -148,7 +148,7 @@ def _gamma_grid(step: float) -> list[float]:
 
 def make_plan(mode: str) -> Plan:
     """The sweeps of a reproduction. The phase diagram (fig6) covers C from 0.1 to 0.8
-    (quick: 0.3 to 0.75 at L = 15, a = 1), three seeds per point, gamma from 1 to 11 in steps
+    (quick: 0.3, 0.45 and 0.75 at L = 15, a = 1), three seeds per point, gamma from 1 to 11 in steps
     of 2 refined to 0.25 near each transition; C <= RSA_C_MAX starts from RSA ("phase"),
     denser boxes from the triangular lattice ("phase_dense"). The hysteresis chains of
     fig1 and fig3 (L = 15, C = 0.45) have the same grid and seeds, so that at the phase
@@ -170,7 +170,9 @@ def make_plan(mode: str) -> Plan:
                                           "contact.gamma", coarse, "up_down", refine=list(REFINE), settle=SETTLE)
     dense = base_scene()
     dense["disks"]["init"] = "triangular"
-    Cs_all = [0.3, 0.45, 0.6, 0.75] if quick else [0.1, 0.2, 0.3, 0.45, 0.6, 0.8]
+    # quick: one lattice box (a second, C = 0.6, cost 40 s of LAMMPS and left the run at
+    # the two-minute budget)
+    Cs_all = [0.3, 0.45, 0.75] if quick else [0.1, 0.2, 0.3, 0.45, 0.6, 0.8]
     for name, base, Cs in (("phase", base_scene(), [C for C in Cs_all if C <= RSA_C_MAX]),
                            ("phase_dense", dense, [C for C in Cs_all if C > RSA_C_MAX])):
         plan.sweeps[name] = SweepSpec(name, base, {"box.L": Ls, "disks.C": Cs, "drive.a": As, "disks.seed": SEEDS},
