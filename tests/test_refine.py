@@ -162,8 +162,8 @@ def test_refinement_stops_where_the_seeds_scatter_more_than_the_grid(tmp_path: P
 def test_a_settled_leg_ends_and_the_down_leg_starts_from_where_it_ended(tmp_path: Path, monkeypatch: Any) -> None:
     """settle = 2 on gamma 1..11 (steps of 2): the vortex appears at 5 and is clear at 5 and
     7, so up 9 and 11 and down 9 and 7 are left out, and the down leg continues from up 7;
-    it loses the vortex at 3 and is clear at 3 and 1: nothing more to leave out. Rerun:
-    the same steps are reused and none runs. A leg that never settles runs every step."""
+    it loses the vortex at 3 and is clear at 3 and 1: nothing more to leave out. The
+    chain's status owes the 7 steps that run, not 11. Without settle every step runs."""
     from selfprop.workflows import sweep as sw
     from selfprop.workflows.status import chain_status
 
