@@ -113,25 +113,7 @@ def test_two_ranks_give_the_same_forces_as_one(tmp_path: Any, every: str) -> Non
     the held factors migrate with their disks."""
     from simhelpers import read_dump, run_deck
 
-    rng = np.random.default_rng(4)
-    lines = [head(L=30.0).replace("units           lj", "units           lj\nprocessors      * 1 1")]
-    k = 0
-    for i in range(24):
-        for j in range(24):
-            k += 1
-            x, y = 1.0 + 1.2 * i + rng.uniform(-0.05, 0.05), 1.0 + 1.2 * j + rng.uniform(-0.05, 0.05)
-            vx, vy = (float(c) for c in rng.normal(size=2))
-            lines.append(f"create_atoms 1 single {x!r} {y!r} 0")
-            lines.append(f"set atom {k} vx {vx!r} vy {vy!r} vz 0 mass 1.0")
-    lines.append(PAIR + f"""comm_modify cutoff 3.0
-fix integrate all nve
-fix drive all selfprop 2.0 density 0.8 rc 2.5{every}
-fix plane all enforce2d
-timestep 0.002
-run 200
-write_dump all custom end.txt id x y vx vy fx fy modify sort id format float %.17g
-""")
-    deck = "\n".join(lines)
+    deck = _jammed_deck(f"density 0.8 rc 2.5{every}", "run 200", processors="* 1 1")
     run_deck(deck, tmp_path / "np1")
     assert "2 by 1 by 1 MPI processor grid" in run_deck(deck, tmp_path / "np2", np_ranks=2)
     _, a = read_dump(tmp_path / "np1" / "end.txt")
@@ -151,11 +133,14 @@ def test_disk_created_off_the_schedule_gets_a_factor_at_once(lmp_instance: Any) 
     assert by_id(lmp, "f")[n].tolist()[:2] == [0.0, 2.0]
 
 
-def _jammed_deck(drive: str, tail: str, read: str = "") -> str:
+def _jammed_deck(drive: str, tail: str, read: str = "", processors: str = "") -> str:
     """A jittered lattice at C = 0.52 with random velocities, contacts and the drive; read
-    (a restart file) replaces the lattice."""
+    (a restart file) replaces the lattice; processors, the rank grid (e.g. "* 1 1")."""
     rng = np.random.default_rng(4)
-    lines = [head(L=30.0) if not read else head(L=30.0).split("region")[0] + f"read_restart    {read}"]
+    top = head(L=30.0)
+    if processors:
+        top = top.replace("units           lj", f"units           lj\nprocessors      {processors}")
+    lines = [top if not read else top.split("region")[0] + f"read_restart    {read}"]
     k = 0
     for i in range(24 if not read else 0):
         for j in range(24):
