@@ -356,11 +356,16 @@ def ensemble_transition(chains: list[Transition]) -> EnsembleTransition:
     return EnsembleTransition(**common, gamma_c=edge, gamma_c_err=math.nan, found=False, bound=bound)
 
 
+def _grid_cols_without_seed(table: pd.DataFrame) -> list[str]:
+    """The grid columns that name a sweep point, but for its seed: what a seed ensemble shares."""
+    return sorted(c for c in table.columns if c.startswith("grid_") and c != "grid_seed")
+
+
 def ensemble_transitions(table: pd.DataFrame, threshold: float = VORTEX_THRESHOLD) -> list[EnsembleTransition]:
     """:func:`ensemble_transition` of every leg: the chains of ``table`` grouped by their
     grid point without the seed (``grid_*`` columns other than ``grid_seed``) and by
     (L, C, a, Y, direction). A table without a seed axis gives one chain per ensemble."""
-    grid_cols = sorted(c for c in table.columns if c.startswith("grid_") and c != "grid_seed")
+    grid_cols = _grid_cols_without_seed(table)
     groups: dict[tuple[Any, ...], list[Transition]] = {}
     for _, chain in table.groupby("chain", sort=False):
         row = chain.iloc[0]
@@ -378,19 +383,20 @@ SEED_MEAN_QUANTITIES = ("E", "En", "abs_M", "M", "order", "abs_order")
 def seed_means(table: pd.DataFrame, quantities: Sequence[str] = SEED_MEAN_QUANTITIES) -> pd.DataFrame:
     """One row per (grid point without the seed, direction, gamma): each quantity's mean over
     the seeds that ran that step, with ``<q>_err`` the across-seed standard error where two
-    or more did (``<q>_within_err`` the mean within-run error beside it; with one seed
-    ``<q>_err`` stays the within-run error). The within-run error of the gas energy at the
-    reproduction's windows is about half the seed scatter (docs/measurement.md), so this is
-    the error a reproduction quotes for E. ``n_seeds`` counts the seeds of the step and
-    ``complete`` says whether every seed of the point ran it (the coarse grid: yes; a refined
-    value, which only the seeds whose bracket held it visit: usually not). ``phase`` is the
-    seeds' common phase, or "mixed" where they disagree; ``steady`` holds when every window
-    was steady. ``table`` needs ``phase`` (:func:`add_phases`)."""
+    or more did (``<q>_within_err`` the mean within-run error beside it, ``<q>_spread`` the
+    seeds' standard deviation and ``<q>_ratio`` spread / within, as selfprop.ensemble's
+    aggregate gives them; with one seed ``<q>_err`` stays the within-run error). The
+    within-run error of the gas energy at the reproduction's windows is about half the seed
+    scatter (docs/measurement.md), so this is the error a reproduction quotes for E.
+    ``n_seeds`` counts the seeds of the step and ``complete`` says whether every seed of the
+    point ran it (the coarse grid: yes; a refined value, which only the seeds whose bracket
+    held it visit: usually not). ``phase`` is the seeds' common phase, or "mixed" where they
+    disagree; ``steady`` holds when every window was steady. ``table`` needs ``phase``
+    (:func:`add_phases`)."""
     t = table.copy()
     t["abs_order"] = t["order"].abs()
     t["abs_order_err"] = t["order_err"]
-    grid_cols = sorted(c for c in t.columns if c.startswith("grid_") and c != "grid_seed")
-    keys = [*grid_cols, "L", "C", "a", "Y", "direction"]
+    keys = [*_grid_cols_without_seed(t), "L", "C", "a", "Y", "direction"]
     t["_gamma"] = t["gamma"].round(9)
     # the chains (seeds) of each row's point; transform, as NaN grid values are no index keys
     t["_seeds"] = t.groupby(keys, dropna=False)["chain"].transform("nunique") if "chain" in t else 1
@@ -404,6 +410,7 @@ def seed_means(table: pd.DataFrame, quantities: Sequence[str] = SEED_MEAN_QUANTI
             rec[q] = s["mean"]
             rec[f"{q}_within_err"] = s["within_err"]
             rec[f"{q}_err"] = s["seed_err"] if s["n"] >= 2 else s["within_err"]
+            rec[f"{q}_spread"], rec[f"{q}_ratio"] = s["spread"], s["ratio"]
         n = len(g)
         phases = set(g["phase"])
         rec["phase"] = phases.pop() if len(phases) == 1 else "mixed"

@@ -491,7 +491,7 @@ def en_seed_scatter(t: pd.DataFrame) -> dict[str, Any] | None:
     that every seed of a point ran, against the state equation's error floor."""
     m = seed_means(t)
     g = m[m["complete"] & (m["phase"] == "disordered") & (m["n_seeds"] >= 2)]
-    rel = (g["En_err"] * np.sqrt(g["n_seeds"]) / g["En"].abs()).replace([np.inf, -np.inf], np.nan).dropna()
+    rel = (g["En_spread"] / g["En"].abs()).replace([np.inf, -np.inf], np.nan).dropna()
     if not len(rel):
         return None
     return {"n": len(rel), "median": float(rel.median()), "max": float(rel.max()),
@@ -500,11 +500,12 @@ def en_seed_scatter(t: pd.DataFrame) -> dict[str, Any] | None:
 
 def e_error_ratio(hm: pd.DataFrame) -> dict[str, Any] | None:
     """How the seed error of E compares with the within-run one over fig1's points (median
-    and range of seed_err / (within_err / sqrt(n))), gas and vortex apart."""
+    and range of the seeds' spread over the mean within-run error, which is seed_err over
+    the error of the mean the within-run errors predict), gas and vortex apart."""
     out: dict[str, Any] = {}
     for phase in ("disordered", "vortex"):
         g = hm[(hm["phase"] == phase) & (hm["n_seeds"] >= 2)]
-        r = (g["E_err"] / (g["E_within_err"] / np.sqrt(g["n_seeds"]))).replace([np.inf, -np.inf], np.nan).dropna()
+        r = g["E_ratio"].dropna()
         if len(r):
             out[phase] = {"n": len(r), "median": float(r.median()), "min": float(r.min()), "max": float(r.max())}
     return out or None

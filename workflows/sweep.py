@@ -57,6 +57,7 @@ from selfprop.scene import (
     scene_from_dict,
     set_dotted,
 )
+from selfprop.workflows.phase import clear_phase
 
 RESTART_NAME = FINAL_RESTART
 DIRECTIONS = ("up", "down", "up_down")
@@ -464,8 +465,6 @@ def settled(leg: list[dict[str, Any]], direction: str, n: int) -> bool:
     side: |<order>| beyond the threshold by Z sigma (analysis/steady.py's rule, which leaves
     a step within Z sigma undetermined). The steps further along that leg would only
     repeat the settled phase; a step near gamma_c, intermittent, is never clear enough."""
-    from selfprop.workflows.phase import clear_phase
-
     target = "vortex" if direction == "up" else "disordered"
     phases = [clear_phase(r.get("order"), r.get("order_err")) for r in leg]
     first = next((i for i, p in enumerate(phases) if p == target), None)
