@@ -13,7 +13,7 @@ import pytest
 
 from selfprop.errors import SceneError
 from selfprop.workflows.phase import transition
-from selfprop.workflows.refine import _known_of, inside, refined_legs, run_refined, settled_by_seeds
+from selfprop.workflows.refine import _known_of, crossings, inside, refined_legs, run_refined, settled_by_seeds
 from selfprop.workflows.sweep import ChainResult, build_chains, collect, sweep_from_dict
 
 BASE = {
@@ -52,7 +52,8 @@ def test_refined_legs_lie_inside_the_coarse_bracket_and_move_gamma_c_inside_it(t
     # up 1, 3, 5, 7 then down 5, 3, 1: the vortex appears between 3 and 5 and goes between 3 and 1
     summaries = fake(chain, [0.05, 0.05, 0.6, 0.6, 0.6, 0.5, 0.05])
     result = ChainResult(chain.identity, chain.point, summaries, reused=7)
-    legs = {leg.steps[0].direction: leg for leg in refined_legs(chain, summaries, _known_of(chain, result), 0.5)}
+    legs = {leg.steps[0].direction: leg for leg in refined_legs(chain, crossings(summaries), _known_of(chain, result),
+                                                                 0.5)}
     assert [s.value for s in legs["up"].steps] == [3.5, 4.0, 4.5]
     assert [s.value for s in legs["down"].steps] == [2.5, 2.0, 1.5]
     # each starts from the end state of the step at the old side of its bracket
@@ -71,7 +72,7 @@ def test_refined_legs_lie_inside_the_coarse_bracket_and_move_gamma_c_inside_it(t
     assert fine.gamma_c_first == pytest.approx(3.5 + 0.5 * (0.25 - 0.1) / (0.55 - 0.1))
     # a step run again in this call makes its refined leg run again
     fresh = ChainResult(chain.identity, chain.point, summaries, reused=0)
-    assert all(leg.stale for leg in refined_legs(chain, summaries, _known_of(chain, fresh), 0.5))
+    assert all(leg.stale for leg in refined_legs(chain, crossings(summaries), _known_of(chain, fresh), 0.5))
 
 
 def test_refined_sweep_runs_continues_and_is_reused(tmp_path: Path) -> None:
@@ -147,15 +148,15 @@ def test_refinement_stops_where_the_seeds_scatter_more_than_the_grid(tmp_path: P
     chains = build_chains(s, tmp_path)
     low, high = [0.05, 0.05, 0.6, 0.6, 0.6, 0.5, 0.05], [0.05, 0.05, 0.05, 0.3, 0.6, 0.5, 0.05]
     rows = {c.identity: fake(c, o) for c, o in zip(chains, (low, low, high), strict=True)}
-    settled = settled_by_seeds(chains, rows)
+    settled = settled_by_seeds(chains, {cid: crossings(r) for cid, r in rows.items()})
     assert settled == {(c.identity, "up") for c in chains}
     # the same brackets for every seed: nothing scatters, every leg refines
     same = {c.identity: fake(c, low) for c in chains}
-    assert settled_by_seeds(chains, same) == set()
-    assert settled_by_seeds(chains[:1], rows) == set()
+    assert settled_by_seeds(chains, {cid: crossings(r) for cid, r in same.items()}) == set()
+    assert settled_by_seeds(chains[:1], {cid: crossings(r) for cid, r in rows.items()}) == set()
     (chain,) = chains[2:]
     known = _known_of(chain, ChainResult(chain.identity, chain.point, rows[chain.identity], reused=7))
-    legs = refined_legs(chain, rows[chain.identity], known, 1.0, skip=frozenset({"up"}))
+    legs = refined_legs(chain, crossings(rows[chain.identity]), known, 1.0, skip=frozenset({"up"}))
     assert [leg.steps[0].direction for leg in legs] == ["down"]
 
 

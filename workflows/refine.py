@@ -41,7 +41,7 @@ import pandas as pd
 
 from selfprop.rundir import identity
 from selfprop.scene import scene_from_dict, set_dotted
-from selfprop.workflows.phase import VORTEX_THRESHOLD, transition
+from selfprop.workflows.phase import VORTEX_THRESHOLD, Transition, transition
 from selfprop.workflows.sweep import RESTART_NAME, Chain, ChainResult, Step, execute_chains
 
 #: values closer than this are one value (the grids are multiples of 2^-k)
@@ -97,25 +97,32 @@ def _point_without_seed(chain: Chain) -> tuple[tuple[str, str], ...]:
     return tuple(sorted((k, repr(v)) for k, v in chain.point.items() if k != "disks.seed"))
 
 
-def settled_by_seeds(chains: list[Chain], summaries: dict[str, list[dict[str, Any]]],
-                     threshold: float = VORTEX_THRESHOLD) -> set[tuple[str, str]]:
+def crossings(summaries: list[dict[str, Any]], threshold: float = VORTEX_THRESHOLD) -> dict[str, Transition]:
+    """The transitions a chain's legs found (by direction), over its steps so far: what the
+    refinement brackets and what :func:`settled_by_seeds` compares across seeds. Each is a
+    fit, so a level computes them once per chain for both."""
+    if not summaries:
+        return {}
+    t = _table(summaries)
+    out = {}
+    for direction in ("up", "down"):
+        if not (t["direction"] == direction).any():
+            continue
+        tr = transition(t, direction, threshold)
+        if tr is not None and tr.found:
+            out[direction] = tr
+    return out
+
+
+def settled_by_seeds(chains: list[Chain], found: dict[str, dict[str, Transition]]) -> set[tuple[str, str]]:
     """(chain identity, direction) of the legs whose seeds' gamma_c scatter by more than
     twice the grid's share of the error (module docstring): refining them further would
-    not shorten the seed ensemble's error. Only legs that found their transition count; a
-    point needs two such seeds."""
+    not shorten the seed ensemble's error. ``found``: :func:`crossings` of each chain; only
+    legs that found their transition count, and a point needs two such seeds."""
     groups: dict[tuple[Any, ...], list[tuple[str, tuple[float, float], float]]] = {}
     for c in chains:
-        rows = summaries.get(c.identity)
-        if not rows:
-            continue
-        t = _table(rows)
-        for direction in ("up", "down"):
-            if not (t["direction"] == direction).any():
-                continue
-            tr = transition(t, direction, threshold)
-            if tr is not None and tr.found:
-                groups.setdefault((_point_without_seed(c), direction), []).append(
-                    (c.identity, tr.bracket, tr.gamma_c))
+        for direction, tr in found.get(c.identity, {}).items():
+            groups.setdefault((_point_without_seed(c), direction), []).append((c.identity, tr.bracket, tr.gamma_c))
     out: set[tuple[str, str]] = set()
     for (_, direction), legs in groups.items():
         if len(legs) < 2:
@@ -127,22 +134,18 @@ def settled_by_seeds(chains: list[Chain], summaries: dict[str, list[dict[str, An
     return out
 
 
-def refined_legs(chain: Chain, summaries: list[dict[str, Any]], known: dict[tuple[str, float], Known],
-                 step: float, threshold: float = VORTEX_THRESHOLD, skip: frozenset[str] = frozenset()) -> list[Chain]:
-    """The refined legs of one chain at ``step``: one per leg whose bracket holds a value
-    at that step, but for the directions in ``skip``. ``known`` maps (direction, value) of
-    every finished step of the chain (coarse and refined) to its end state."""
+def refined_legs(chain: Chain, found: dict[str, Transition], known: dict[tuple[str, float], Known],
+                 step: float, skip: frozenset[str] = frozenset()) -> list[Chain]:
+    """The refined legs of one chain at ``step``: one per leg whose bracket (``found``, the
+    chain's :func:`crossings`) holds a value at that step, but for the directions in
+    ``skip``. ``known`` maps (direction, value) of every finished step of the chain (coarse
+    and refined) to its end state."""
     if chain.key != "contact.gamma":
         raise ValueError(f"refinement brackets a transition in contact.gamma, not {chain.key}")
-    if not summaries:
-        return []
-    t = _table(summaries)
     legs = []
     for direction in ("up", "down"):
-        if direction in skip or not (t["direction"] == direction).any():
-            continue
-        tr = transition(t, direction, threshold)
-        if tr is None or not tr.found:
+        tr = found.get(direction)
+        if direction in skip or tr is None:
             continue
         start_value, end_value = tr.bracket
         values = inside(start_value, end_value, step, direction)
@@ -203,13 +206,13 @@ def run_refined(chains: list[Chain], *, force: bool = False, workers: int | None
         legs: list[Chain] = []
         parent: dict[str, Chain] = {}
         live = [c for c in chains if level < len(c.refine) and merged[c.identity].failure is None]
-        now = settled_by_seeds(live, {c.identity: merged[c.identity].summaries for c in live}, threshold)
+        found = {c.identity: crossings(merged[c.identity].summaries, threshold) for c in live}
+        now = settled_by_seeds(live, found)
         out.settled += [(cid, d, level) for cid, d in sorted(now - settled)]
         settled |= now
         for c in live:
-            res = merged[c.identity]
             skip = frozenset(d for cid, d in settled if cid == c.identity)
-            for leg in refined_legs(c, res.summaries, known[c.identity], c.refine[level], threshold, skip):
+            for leg in refined_legs(c, found[c.identity], known[c.identity], c.refine[level], skip):
                 legs.append(leg)
                 parent[leg.identity] = c
         if not legs:
