@@ -95,15 +95,21 @@ def measurement_start(time: ArrayLike, series: Mapping[str, ArrayLike], t_equil:
     return first + cut
 
 
+def clear_side(order: float, err: float, threshold: float = ORDER_THRESHOLD, z: float = Z) -> str | None:
+    """The rule itself on a finite <order> and error: ``vortex`` when |<order>| exceeds the
+    threshold by z sigma, ``disordered`` when it stays below by as much, None between."""
+    m = abs(order)
+    if m - z * err > threshold:
+        return "vortex"
+    if m + z * err < threshold:
+        return "disordered"
+    return None
+
+
 def classify_phase(order: Estimate, threshold: float = ORDER_THRESHOLD, z: float = Z) -> str:
     """``disordered``, ``vortex`` or ``undetermined`` from <order> and its error (rule above)."""
     if not 0.0 < threshold < 1.0:
         raise ValueError(f"threshold = {threshold} must lie in (0, 1); the documented value is {ORDER_THRESHOLD}")
     if not np.isfinite(order.mean) or not np.isfinite(order.err) or order.n_eff < MIN_INDEPENDENT:
         return "undetermined"
-    m = abs(order.mean)
-    if m - z * order.err > threshold:
-        return "vortex"
-    if m + z * order.err < threshold:
-        return "disordered"
-    return "undetermined"
+    return clear_side(order.mean, order.err, threshold, z) or "undetermined"

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from selfprop.analysis.steady import ORDER_THRESHOLD, Z
+from selfprop.analysis.steady import ORDER_THRESHOLD, clear_side
 from selfprop.analysis.verdict import exclusion_note
 from selfprop.ensemble import aggregate
 
@@ -36,13 +36,7 @@ def clear_phase(order: float | None, order_err: float | None, threshold: float =
     (analysis/steady.py's rule), None where it does not or the order is not finite."""
     if order is None or not np.isfinite(order):
         return None
-    m = abs(order)
-    err = order_err if order_err is not None and np.isfinite(order_err) else 0.0
-    if m - Z * err > threshold:
-        return "vortex"
-    if m + Z * err < threshold:
-        return "disordered"
-    return None
+    return clear_side(order, order_err if order_err is not None and np.isfinite(order_err) else 0.0, threshold)
 
 
 def phase_of(order: float, order_err: float, threshold: float = VORTEX_THRESHOLD) -> str:
