@@ -212,6 +212,7 @@ def test_settled_needs_a_crossing_and_clear_steps() -> None:
     assert settled(leg(0.6, 0.02, 0.03), "down", 2)
     assert not settled(leg(0.02, 0.03, -0.7), "down", 2)  # the sign is the sense, |order| counts
     assert settled(leg(0.02, 0.03), "down", 2)  # the up leg's top state is the down leg's start
-    with pytest.raises(SceneError, match="settle"):
-        sweep_from_dict({"name": "r", "base": json.loads(json.dumps(BASE)),
-                         "continuation": {"key": "contact.gamma", "values": GAMMAS, "settle": -1}})
+    for bad in (-1, False, 1.5):
+        with pytest.raises(SceneError, match="settle"):
+            sweep_from_dict({"name": "r", "base": json.loads(json.dumps(BASE)),
+                             "continuation": {"key": "contact.gamma", "values": GAMMAS, "settle": bad}})

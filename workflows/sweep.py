@@ -212,14 +212,10 @@ def sweep_from_dict(data: dict[str, Any], base_dir: Path | None = None) -> Sweep
 
 def _settle_steps(value: Any, key: str) -> int:
     """``continuation.settle``: end a leg after this many clearly settled steps (0: off)."""
-    if value == 0:
-        return 0
-    if key != "contact.gamma":
+    value = _integer("continuation.settle", value, minimum=0, maximum=MAX_CHAIN_STEPS)
+    if value and key != "contact.gamma":
         raise SceneError("continuation.settle", value, f"ends a leg past a transition in contact.gamma, not {key}",
                          'continue along "contact.gamma", or leave settle out')
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_CHAIN_STEPS:
-        raise SceneError("continuation.settle", value, "must be a whole number of steps >= 0",
-                         "write settle = 2 (or 0 to run every step)")
     return value
 
 
