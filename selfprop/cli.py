@@ -381,6 +381,7 @@ def _extensions() -> list[Callable[[Any], None]]:
         "selfprop.workflows.sweep_cli",
         "selfprop.workflows.accuracy_cli",
         "selfprop.workflows.bench_cli",
+        "selfprop.workflows.explore_cli",
         "selfprop.analysis.movie_cli",
     ):
         try:

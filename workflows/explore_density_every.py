@@ -19,14 +19,13 @@ import argparse
 import copy
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from selfprop.files import write_json, write_text
-from selfprop.run import run_scene
 from selfprop.scene import scene_from_dict
 
 #: examples/drives-scene.toml, the common scene (a test keeps the two the same)
@@ -71,21 +70,24 @@ def mean_factor(directory: Path, summary: dict[str, Any]) -> float:
 
 
 def run_all(directory: Path, every: Sequence[int], seeds: Sequence[int], *, t_equil: float = 10.0,
-            t_measure: float = 40.0, force: bool = False) -> list[dict[str, Any]]:
+            t_measure: float = 40.0, force: bool = False, workers: int | None = 1,
+            progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    """Every run (``workers`` at a time; None: one per core), one row each."""
+    from selfprop.workflows.batch import Job, run_scenes
+
     templates = directory / "templates"
     templates.mkdir(parents=True, exist_ok=True)
     (templates / "deck.lmp.j2").write_text(TEMPLATE)
+    keys = [(phase, k, seed) for phase in PHASES for k in every for seed in seeds]
+    scenes = [scene_from_dict(scene_dict(phase, k, seed, t_equil, t_measure)) for phase, k, seed in keys]
+    jobs = [Job(sc, directory / sc.name, (templates,)) for sc in scenes]
+    summaries = run_scenes(jobs, workers=workers, force=force, progress=progress)
     rows = []
-    for phase in PHASES:
-        for k in every:
-            for seed in seeds:
-                d = scene_dict(phase, k, seed, t_equil, t_measure)
-                rd = directory / d["name"]
-                s = run_scene(scene_from_dict(d), rd, template_dirs=[templates], force=force)
-                row = {"phase": phase, "every": k, "seed": seed, "steady": bool(s["steady"]),
-                       "state": s["phase"], "f_mean": mean_factor(rd, s)}
-                row.update({q: s[q] for q in QUANTITIES if q != "f_mean"})
-                rows.append(row)
+    for (phase, k, seed), job, s in zip(keys, jobs, summaries, strict=True):
+        row = {"phase": phase, "every": k, "seed": seed, "steady": bool(s["steady"]),
+               "state": s["phase"], "f_mean": mean_factor(job.directory, s)}
+        row.update({q: s[q] for q in QUANTITIES if q != "f_mean"})
+        rows.append(row)
     return rows
 
 
@@ -135,13 +137,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--t-equil", type=float, default=10.0)
     ap.add_argument("--t-measure", type=float, default=40.0)
     ap.add_argument("--force", action="store_true", help="run again in run directories that hold other runs")
+    ap.add_argument("--workers", type=int, default=1, help="runs at a time (default 1)")
     args = ap.parse_args(argv)
-    if args.seeds < 2 or min(args.every) < 1:
-        print(f"selfprop: error: --seeds {args.seeds} / --every {args.every}: give at least 2 seeds (for an error) "
-              "and periods >= 1", file=sys.stderr)
+    if args.seeds < 2 or min(args.every) < 1 or args.workers < 1:
+        print(f"selfprop: error: --seeds {args.seeds} / --every {args.every} / --workers {args.workers}: give at "
+              "least 2 seeds (for an error), periods >= 1 and --workers >= 1", file=sys.stderr)
         return 2
     rows = run_all(args.directory, sorted(set(args.every)), range(1, args.seeds + 1), t_equil=args.t_equil,
-                   t_measure=args.t_measure, force=args.force)
+                   t_measure=args.t_measure, force=args.force, workers=args.workers)
     records = table(rows)
     write_json(args.directory / "density_every.json", {"runs": rows, "table": records})
     text = markdown(records)

@@ -181,8 +181,84 @@ def drives_figure(result: dict[str, Any]) -> Any:
     return fig
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def shift_result(by_c: dict[float, pd.DataFrame]) -> dict[str, Any]:
+    """gamma_c per D_r at several packing fractions (the phase diagram's shift under noise):
+    for each C, :func:`drive_records` of its chains and their :func:`shifts` from D_r = 0."""
+    out = []
+    for c in sorted(by_c):
+        recs = drive_records(by_c[c], SWEEPS["noise"])
+        out.append({"C": c, "records": recs, "shifts": shifts(recs)})
+    return {"threshold": VORTEX_THRESHOLD, "by_C": out}
+
+
+def shift_table(result: dict[str, Any]) -> str:
+    lines = ["| C (nominal) | D_r | leg | γc ± err (seed, fit) | per seed | n_seeds | steady windows |",
+             "|---|---|---|---|---|---|---|"]
+    notes = []
+    for block in result["by_C"]:
+        for r in block["records"]:
+            seeds = ", ".join(f"{g:.2f}" for g in r["gamma_c_seeds"])
+            lines.append(f"| {block['C']:g} | {r['value']:g} | {r['direction']} | {_gamma_c_cell(r)} | {seeds} | "
+                         f"{r['n_seeds']} | {r['n_steady']} of {r['n_steps']} |")
+        notes += [f"- C = {block['C']:g}, D_r = {d['value']:g}, {d['direction']}: γc shifted by {d['shift']:+.2f} ± "
+                  f"{d['shift_err']:.2f} ({d['z']:+.1f} σ) from D_r = 0" for d in block["shifts"]]
+    return "\n".join(lines + notes) + "\n"
+
+
+def shift_figure(result: dict[str, Any]) -> Any:
+    """gamma_c against C at each D_r, up and down legs; bounds as open triangles."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.0, 3.8), layout="constrained")
+    ax = fig.subplots()
+    values = sorted({r["value"] for b in result["by_C"] for r in b["records"]})
+    for k, value in enumerate(values):
+        for direction, ls, dx in (("up", "-", -0.004), ("down", "--", 0.004)):
+            pts = [(b["C"], r) for b in result["by_C"] for r in b["records"]
+                   if r["value"] == value and r["direction"] == direction]
+            found = [(c, r) for c, r in pts if r["found"]]
+            ax.errorbar([c + dx for c, _ in found], [r["gamma_c"] for _, r in found],
+                        yerr=[r["gamma_c_err"] for _, r in found], fmt="o" + ls, color=f"C{k}", capsize=3,
+                        mfc="white" if direction == "down" else None, label=f"$D_r$ = {value:g}, {direction}")
+            for c, r in pts:
+                if not r["found"]:
+                    ax.plot(c + dx, r["gamma_c"], "^" if r["bound"] == "above" else "v", mfc="none", color=f"C{k}")
+    ax.set_xlabel("packing fraction C (nominal)")
+    ax.set_ylabel(r"$\gamma_c$ (mean over seeds)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    first = next((r for b in result["by_C"] for r in b["records"]), {"L": math.nan, "a": math.nan})
+    ax.set_title(f"L = {first['L']:g}, a = {first['a']:g}; open triangles: bounds", fontsize=9)
+    return fig
+
+
+def write_drives(root: Path, noise: pd.DataFrame, density: pd.DataFrame,
+                 shift: dict[float, pd.DataFrame] | None = None,
+                 formats: Sequence[str] = (".png", ".pdf")) -> dict[str, Any]:
+    """drives.json, drives.md and the figures drives.EXT (and, given the noise sweeps at other
+    packing fractions, keyed by C, noise-shift.EXT and the table's shift section)."""
+    from selfprop.analysis.figures import save
     from selfprop.analysis.study_figures import STYLE
+
+    result = drives_result(noise, density)
+    text = drives_table(result)
+    if shift is not None:
+        result["noise_shift"] = shift_result(shift)
+        text += "\n" + shift_table(result["noise_shift"])
+    write_json(root / "drives.json", result)
+    write_text(root / "drives.md", text)
+    import matplotlib
+
+    with matplotlib.rc_context(STYLE):
+        files = save(drives_figure(result), root / "drives", dpi=160, formats=formats)
+        if shift is not None:
+            files += save(shift_figure(result["noise_shift"]), root / "noise-shift", dpi=160,
+                          formats=formats)
+    result["figures"] = [str(f) for f in files]
+    return result
+
+
+def main(argv: Sequence[str] | None = None) -> int:
     from selfprop.errors import SceneError
 
     p = argparse.ArgumentParser(prog="python -m selfprop.workflows.explore_drives", description=__doc__,
@@ -192,19 +268,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     root = Path(args.dir)
     try:
         tables = {k: read_table(root / k) for k in SWEEPS}
-        result = drives_result(tables["noise"], tables["density"])
+        write_drives(root, tables["noise"], tables["density"])
     except (SceneError, ValueError) as exc:
         print(f"explore_drives: error: {exc}", file=sys.stderr)
         return 2
-    write_json(root / "drives.json", result)
-    write_text(root / "drives.md", drives_table(result))
-    import matplotlib
-
-    with matplotlib.rc_context(STYLE):
-        fig = drives_figure(result)
-        for ext in ("png", "pdf"):
-            fig.savefig(root / f"drives.{ext}", dpi=160 if ext == "png" else None)
-    print(drives_table(result), end="")
+    print((root / "drives.md").read_text(), end="")
     print(f"wrote {root / 'drives.json'}, {root / 'drives.md'}, {root / 'drives.png'}")
     return 0
 

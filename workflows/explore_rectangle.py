@@ -269,20 +269,18 @@ def report_table(rows: list[dict[str, Any]], summary: dict[str, Any]) -> str:
 
 def run_exploration(out: str | Path, aspects: Sequence[float] = (1, 2, 3), seeds: Sequence[int] = (1, 2, 3, 4, 5, 6),
                     t_end: float = 150.0, progress: Callable[[str], None] | None = None,
-                    force: bool = False) -> dict[str, Any]:
-    """Run (or reuse) every run, analyse them and write DIR/results.json, results.md and figures;
-    ``force`` replaces run directories that hold another run (selfprop/rundir.py)."""
+                    force: bool = False, workers: int | None = 1) -> dict[str, Any]:
+    """Run (or reuse) every run, ``workers`` at a time (None: one per core), analyse them
+    and write DIR/results.json, results.md and figures; ``force`` replaces run directories
+    that hold another run (selfprop/rundir.py)."""
     from selfprop.analysis.pipeline import analyze
-    from selfprop.run import run_scene
+    from selfprop.workflows.batch import Job, run_scenes
 
     out = Path(out)
     scenes = [scene_for(a, s, t_end) for a in aspects for s in seeds]  # every scene validated first
     t0 = time.perf_counter()
-    summaries = []
-    for scene in scenes:
-        summaries.append(run_scene(scene, out / "runs" / scene.name, force=force))
-        if progress is not None:
-            progress(f"{scene.name}: ran ({summaries[-1]['wall_time_s']:.1f} s)")
+    summaries = run_scenes([Job(sc, out / "runs" / sc.name) for sc in scenes], workers=workers, force=force,
+                           progress=progress)
     analyze([out / "runs" / sc.name for sc in scenes], out / "analysis", make_figures=False)
     rows: list[dict[str, Any]] = []
     curves: dict[float, list[tuple[pd.DataFrame, pd.DataFrame, int]]] = {}
@@ -328,15 +326,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="disks.seed values (default 1 2 3 4 5 6)")
     p.add_argument("--t-end", type=float, default=150.0, help="length of every run (default 150)")
     p.add_argument("--force", action="store_true", help="replace run directories that hold another run")
+    p.add_argument("--workers", type=int, default=1, help="runs at a time (default 1)")
     args = p.parse_args(argv)
     try:
+        if args.workers < 1:
+            raise SceneError("--workers", args.workers, "must be >= 1", "give e.g. --workers 2")
         for a in args.aspects:
             if not (math.isfinite(a) and a > 0):
                 raise SceneError("--aspects", a, "must be a positive number", "give Lx / Ly, e.g. --aspects 1 2 3")
         if not (math.isfinite(args.t_end) and args.t_end > 0):
             raise SceneError("--t-end", args.t_end, "must be a positive time", "give e.g. --t-end 60")
         out = _writable_dir(args.output)
-        result = run_exploration(out, args.aspects, args.seeds, args.t_end, progress=print, force=args.force)
+        result = run_exploration(out, args.aspects, args.seeds, args.t_end, progress=print, force=args.force,
+                                 workers=args.workers)
     except SceneError as exc:
         print(f"explore_rectangle: error: {exc}", file=sys.stderr)
         return 2

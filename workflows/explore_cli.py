@@ -1,0 +1,41 @@
+"""``selfprop explore -o DIR [SECTION ...]``: the explorations of docs/explorations.md."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+
+def _cmd_explore(args: argparse.Namespace) -> int:
+    from selfprop.cli import _writable_dir
+    from selfprop.errors import SceneError
+    from selfprop.workflows.explore import SECTIONS, explore
+
+    for s in args.sections:
+        if s not in SECTIONS:
+            raise SceneError("section", s, "is not an exploration", f"use one of {', '.join(SECTIONS)}")
+    if args.workers is not None and args.workers < 1:
+        raise SceneError("--workers", args.workers, "must be >= 1", "give e.g. --workers 2")
+    out = _writable_dir(args.output)
+    record = explore(out, args.sections or SECTIONS, workers=args.workers, force=args.force,
+                     progress=lambda m: print(f"selfprop: {m}", file=sys.stderr, flush=True))
+    print((out / "explore.md").read_text(), end="")
+    print(f"done: {len(record['sections'])} sections in {record['wall_time_s']:.0f} s; {out / 'explore.json'}",
+          file=sys.stderr)
+    return 0
+
+
+def register(sub: Any) -> None:
+    from selfprop.workflows.explore import SECTIONS
+
+    e = sub.add_parser("explore", help="the explorations beyond the study (docs/explorations.md)",
+                       description="Run the explorations of docs/explorations.md: " + ", ".join(SECTIONS)
+                       + " (default: all). Runs are kept under DIR and reused on a rerun.",
+                       epilog="examples:\n  selfprop explore -o explorations\n"
+                              "  selfprop explore rectangles periodic -o explorations --workers 2")
+    e.add_argument("sections", nargs="*", metavar="SECTION", help=f"any of {', '.join(SECTIONS)}")
+    e.add_argument("-o", "--output", required=True, help="output directory (its runs are reused)")
+    e.add_argument("--workers", type=int, default=None, help="runs at a time (default: one per core)")
+    e.add_argument("--force", action="store_true", help="replace run directories that hold another run")
+    e.set_defaults(func=_cmd_explore)
