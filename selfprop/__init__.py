@@ -28,14 +28,15 @@ _EXPORTS = {
     "sweep": "selfprop.api",
     "analyze": "selfprop.api",
     "reproduce": "selfprop.api",
+    "explore": "selfprop.api",
     "SceneError": "selfprop.errors",
     "RunError": "selfprop.errors",
 }
-__all__ = ["RunError", "RunResult", "Scene", "SceneError", "__version__", "analyze", "load_scene", "reproduce", "run",
-           "sweep"]
+__all__ = ["RunError", "RunResult", "Scene", "SceneError", "__version__", "analyze", "explore", "load_scene",
+           "reproduce", "run", "sweep"]
 
 if TYPE_CHECKING:
-    from selfprop.api import RunResult, analyze, reproduce, run, sweep
+    from selfprop.api import RunResult, analyze, explore, reproduce, run, sweep
     from selfprop.errors import RunError, SceneError
     from selfprop.scene import Scene, load_scene
 

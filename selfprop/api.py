@@ -129,3 +129,22 @@ def reproduce(mode: str, out: str | Path, *, workers: int | None = None, schedul
         raise SceneError("mode", mode, "is not a reproduction", "give 'quick' (minutes) or 'full' (the study's)")
     return reproduce_study(mode, out, force=force, workers=workers, scheduler=scheduler, progress=progress,
                            movie=movie)
+
+
+def explore(out: str | Path, sections: Sequence[str] | None = None, *, workers: int | None = None,
+            force: bool = False, progress: bool = True) -> dict[str, Any]:
+    """The explorations beyond the study, as ``selfprop explore`` (docs/explorations.md):
+    ``sections`` among selfprop.workflows.explore.SECTIONS (None: all); returns the record
+    of explore.json (each section's wall time; its numbers in OUT/SECTION/results.json)."""
+    import sys
+
+    from selfprop.workflows.explore import SECTIONS
+    from selfprop.workflows.explore import explore as run_explorations
+
+    chosen = list(SECTIONS if sections is None else sections)
+    for s in chosen:  # before the output directory is made
+        if s not in SECTIONS:
+            raise SceneError("section", s, "is not an exploration", f"use one of {', '.join(SECTIONS)}")
+    return run_explorations(out, chosen, workers=workers, force=force,
+                            progress=(lambda m: print(f"selfprop: {m}", file=sys.stderr, flush=True)) if progress
+                            else None)

@@ -20,7 +20,8 @@ from selfprop.engine import parse_log
 BIN = Path(sys.executable).parent
 SELFPROP = str(BIN / "selfprop")
 
-COMMANDS = ["deck", "run", "info", "lmp", "sweep", "status", "reproduce", "analyze", "accuracy", "bench", "movie"]
+COMMANDS = ["deck", "run", "info", "lmp", "sweep", "status", "reproduce", "analyze", "accuracy", "bench", "movie",
+            "explore"]
 
 
 

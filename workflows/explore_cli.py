@@ -8,9 +8,10 @@ from typing import Any
 
 
 def _cmd_explore(args: argparse.Namespace) -> int:
+    from selfprop.api import explore
     from selfprop.cli import _writable_dir
     from selfprop.errors import SceneError
-    from selfprop.workflows.explore import SECTIONS, explore
+    from selfprop.workflows.explore import SECTIONS
 
     for s in args.sections:
         if s not in SECTIONS:
@@ -18,8 +19,7 @@ def _cmd_explore(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise SceneError("--workers", args.workers, "must be >= 1", "give e.g. --workers 2")
     out = _writable_dir(args.output)
-    record = explore(out, args.sections or SECTIONS, workers=args.workers, force=args.force,
-                     progress=lambda m: print(f"selfprop: {m}", file=sys.stderr, flush=True))
+    record = explore(out, args.sections or None, workers=args.workers, force=args.force)
     print((out / "explore.md").read_text(), end="")
     print(f"done: {len(record['sections'])} sections in {record['wall_time_s']:.0f} s; {out / 'explore.json'}",
           file=sys.stderr)
