@@ -288,7 +288,9 @@ def drives(out: Path, workers: int | None, force: bool, progress: Progress) -> d
 
     tables = {}
     for which in SWEEPS:
-        res = run_sweep(sweep_spec(which), out / which, force=force, workers=workers, progress=progress is not None)
+        # a sweep's --force reruns every step; a chain's directory is named by its identity and
+        # a step of other code is rerun in place, so a sweep has nothing that force would replace
+        res = run_sweep(sweep_spec(which), out / which, force=False, workers=workers, progress=progress is not None)
         if res.failures:
             f = res.failures[0]
             raise RuntimeError(f"sweep {which}: {len(res.failures)} chains failed, first {f.failed_dir}: {f.failure}")
