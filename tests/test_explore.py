@@ -97,3 +97,21 @@ def test_cli_refuses_an_unknown_section_and_bad_workers(tmp_path: Path, capsys: 
     assert cli_main(["explore", "periodic", "-o", str(tmp_path / "x"), "--workers", "0"]) == 2
     assert "--workers" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_explore_json_keeps_the_sections_of_earlier_calls(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two calls, one section each: explore.json and explore.md hold both, in the page's
+    order, each with its own wall time; a section run again replaces its entry."""
+    def fake(table: str) -> ex.Callable[..., dict[str, ex.Any]]:
+        return lambda out, workers, force, progress: {"markdown": f"{table}\n", "rows": []}
+
+    monkeypatch.setattr(ex, "RUNNERS", {"rectangles": fake("R1"), "periodic": fake("P1")})
+    ex.explore(tmp_path, ["periodic"], workers=1)
+    ex.explore(tmp_path, ["rectangles"], workers=1)
+    monkeypatch.setitem(ex.RUNNERS, "periodic", fake("P2"))
+    rec = ex.explore(tmp_path, ["periodic"], workers=1)
+    assert list(rec["sections"]) == ["rectangles", "periodic"]
+    assert rec["total_wall_time_s"] == pytest.approx(sum(v["wall_time_s"] for v in rec["sections"].values()))
+    md = (tmp_path / "explore.md").read_text()
+    assert md.index("## rectangles") < md.index("## periodic") and "R1" in md and "P2" in md and "P1" not in md
+    assert (tmp_path / "periodic" / "results.md").read_text() == "P2\n"

@@ -334,7 +334,11 @@ RUNNERS: dict[str, Callable[[Path, int | None, bool, Progress], dict[str, Any]]]
 def explore(out: str | Path, sections: Sequence[str] = SECTIONS, *, workers: int | None = None, force: bool = False,
             progress: Progress = None) -> dict[str, Any]:
     """Run the given sections into OUT/SECTION (module docstring); write OUT/explore.json and
-    OUT/explore.md, each section's entry as soon as it is done."""
+    OUT/explore.md as each section is done. Sections an earlier call ran there are kept in
+    both, each entry with the code hash, workers and load it ran under, so that a page
+    made of several calls says so."""
+    import json
+
     from selfprop.rundir import code_hash, locked
 
     unknown = [s for s in sections if s not in RUNNERS]
@@ -343,27 +347,45 @@ def explore(out: str | Path, sections: Sequence[str] = SECTIONS, *, workers: int
 
         raise SceneError("section", unknown[0], "is not an exploration", f"use one of {', '.join(SECTIONS)}")
     out = Path(out)
-    record: dict[str, Any] = {"workers": workers or os.cpu_count(), "code_hash": code_hash(),
-                              "loadavg_start": os.getloadavg()[0], "sections": {}}
-    texts = []
+    workers = workers or os.cpu_count() or 1
     with locked(out, "-o", "explore"):
-        t_all = time.perf_counter()
+        try:
+            earlier = json.loads((out / "explore.json").read_text())["sections"]
+        except (OSError, ValueError, KeyError, TypeError):
+            earlier = {}
+        record: dict[str, Any] = {"sections": {k: v for k, v in earlier.items() if k in RUNNERS}}
+        t_call = time.perf_counter()
         for name in sections:
-            t0 = time.perf_counter()
+            load0, t0 = os.getloadavg()[0], time.perf_counter()
             res = RUNNERS[name](out / name, workers, force, progress)
             wall = time.perf_counter() - t0
             if not res.get("own_files"):
+                (out / name).mkdir(parents=True, exist_ok=True)
                 write_json(out / name / "results.json", {k: v for k, v in res.items() if k != "markdown"})
                 write_text(out / name / "results.md", res["markdown"])
-            record["sections"][name] = {"wall_time_s": wall, "results": f"{name}/results.json"}
-            texts.append(f"## {name} ({wall:.0f} s)\n\n{res['markdown']}")
-            record["wall_time_s"] = time.perf_counter() - t_all
-            record["loadavg_end"] = os.getloadavg()[0]
-            write_json(out / "explore.json", record)
-            head = (f"# selfprop explore: {len(record['sections'])} sections in {record['wall_time_s']:.0f} s "
-                    f"({record['workers']} workers, load average {record['loadavg_start']:.1f} → "
-                    f"{record['loadavg_end']:.1f})\n\n")
-            write_text(out / "explore.md", head + "\n".join(texts))
+            record["sections"][name] = {"wall_time_s": wall, "code_hash": code_hash(), "workers": workers,
+                                        "loadavg_start": load0, "loadavg_end": os.getloadavg()[0],
+                                        "results": f"{name}/results.json"}
+            record["call_wall_time_s"] = time.perf_counter() - t_call
+            _write_record(out, record)
             if progress is not None:
                 progress(f"{name}: done in {wall:.0f} s")
     return record
+
+
+def _write_record(out: Path, record: dict[str, Any]) -> None:
+    """explore.json, and explore.md: every section's results.md under its wall time."""
+    done = {k: record["sections"][k] for k in SECTIONS if k in record["sections"]}
+    record["sections"] = done
+    record["total_wall_time_s"] = sum(v["wall_time_s"] for v in done.values())
+    write_json(out / "explore.json", record)
+    hashes = {v["code_hash"] for v in done.values()}
+    head = (f"# selfprop explore: {len(done)} sections, {record['total_wall_time_s']:.0f} s in all"
+            + ("" if len(hashes) == 1 else f" (from {len(hashes)} versions of the code: see explore.json)") + "\n")
+    parts = [head]
+    for name, v in done.items():
+        path = out / name / "results.md"
+        text = path.read_text() if path.is_file() else "(results.md is missing)\n"
+        parts.append(f"## {name}: {v['wall_time_s']:.0f} s, {v['workers']} workers, load average "
+                     f"{v['loadavg_start']:.1f} → {v['loadavg_end']:.1f}\n\n{text}")
+    write_text(out / "explore.md", "\n".join(parts))

@@ -21,8 +21,8 @@ def _cmd_explore(args: argparse.Namespace) -> int:
     out = _writable_dir(args.output)
     record = explore(out, args.sections or None, workers=args.workers, force=args.force)
     print((out / "explore.md").read_text(), end="")
-    print(f"done: {len(record['sections'])} sections in {record['wall_time_s']:.0f} s; {out / 'explore.json'}",
-          file=sys.stderr)
+    print(f"done: {len(args.sections) or len(SECTIONS)} sections in {record['call_wall_time_s']:.0f} s; "
+          f"{out / 'explore.json'}", file=sys.stderr)
     return 0
 
 
