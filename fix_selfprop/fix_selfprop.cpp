@@ -26,21 +26,26 @@
    packing fraction of disk i's neighbours in the circle of radius RC about its
    centre, sum_{j != i, r_ij < RC} pi r_j^2 / (pi RC^2): a whole disk counts when
    its centre is inside (the rule stays local and cheap), and disk i itself
-   does not, so an isolated disk feels m_i a. The neighbours come from a full
-   neighbour list of cutoff RC; RC + skin must lie within the ghost cutoff
-   (comm_modify cutoff). Needs atom radii.
+   does not, so an isolated disk feels m_i a. The neighbours come from a
+   neighbour list of cutoff RC (full with K = 1, half with K > 1, below); RC + skin
+   must lie within the ghost cutoff (comm_modify cutoff). Needs atom radii.
    With every K (default 1) f(C_i) is recomputed only on steps that are multiples
    of K and held per atom in between: C_i changes on the time a disk needs to
    move a fraction of its radius, hundreds of steps, while the pass over the
    neighbours costs several times the rest of the drive. The list is then an
    occasional one, built on the update steps only (and only when atoms were
-   reneighboured since), not with every reneighbouring. The schedule is keyed on
+   reneighboured since), not with every reneighbouring, and a half one with newton
+   off: each owned-owned pair once, each owned-ghost pair on both ranks, so one pass
+   over the pairs gives every owned disk its sum (i gets r_j^2, an owned j r_i^2, a
+   ghost j its share on its own rank) and the list holds about half the pairs of a
+   full one to build and to walk. The schedule is keyed on
    the step number, not on the steps since the run began, and the held factor
    travels with its atom and is kept in restart files like theta, so a run split
    into several (run N upto) or resumed from a restart repeats an unsplit one. A
    disk with no held factor yet (the first run starting off the schedule, a disk
    created later, a restart from a fix that kept no per-atom values) gets one at
-   once; a restart whose per-atom values do not match this fix's options is
+   once, from a whole pass over the list (a half list has no row of all of a
+   disk's neighbours); a restart whose per-atom values do not match this fix's options is
    refused. K = 1 recomputes every step from a perpetual list, with no per-atom
    state: the fix as it was before every.
 
@@ -116,7 +121,8 @@ constexpr uint64_t NOISE_SALT_B = 0xBB67AE8584CAA73BULL;
 FixSelfProp::FixSelfProp(LAMMPS *lmp, int narg, char **arg) :
     Fix(lmp, narg, arg), accel(0.0), vmin(1.0e-7), rest_mode(REST_NONE), seed(0), rot_diff(0.0),
     noise_seed(0), theta(nullptr), c_star(0.0), rc(0.0), density_every(1), occasional(0),
-    fheld(nullptr), fheld_unset(true), nperatom(0), list(nullptr), reduced_step(-1)
+    fheld(nullptr), fheld_unset(true), nperatom(0), area(nullptr), maxarea(0), list(nullptr),
+    reduced_step(-1)
 {
   if (narg < 4) utils::missing_cmd_args(FLERR, "fix selfprop", error);
 
@@ -218,6 +224,7 @@ FixSelfProp::~FixSelfProp()
   }
   memory->destroy(theta);
   memory->destroy(fheld);
+  memory->destroy(area);
 }
 
 int FixSelfProp::setmask()
@@ -241,7 +248,10 @@ void FixSelfProp::init()
     if (rc + neighbor->skin > ghost)
       error->all(FLERR, "Fix selfprop density rc {} + skin {} exceeds the ghost cutoff {}: use comm_modify cutoff {}",
                  rc, neighbor->skin, ghost, rc + neighbor->skin);
-    neighbor->add_request(this, NeighConst::REQ_FULL | (occasional ? NeighConst::REQ_OCCASIONAL : 0))
+    // K = 1 keeps the full list and per-disk sums of the fix before every, to the bit; K > 1
+    // takes a half list, about half the pairs to build and walk, all sums in one pass
+    neighbor->add_request(this, occasional ? NeighConst::REQ_OCCASIONAL | NeighConst::REQ_NEWTON_OFF
+                                           : NeighConst::REQ_FULL)
         ->set_cutoff(rc);
   }
 }
@@ -272,6 +282,40 @@ double FixSelfProp::packing_factor(int i) const
   return f > 0.0 ? f : 0.0;
 }
 
+void FixSelfProp::accumulate_areas()
+{
+  double **x = atom->x;
+  const double *radius = atom->radius;
+  const int nlocal = atom->nlocal;
+  const double rc2 = rc * rc;
+  if (nlocal > maxarea) {
+    maxarea = atom->nmax;
+    memory->destroy(area);
+    memory->create(area, maxarea, "selfprop:area");
+  }
+  for (int i = 0; i < nlocal; i++) area[i] = 0.0;
+  const int inum = list->inum;
+  const int *ilist = list->ilist;
+  for (int ii = 0; ii < inum; ii++) {
+    const int i = ilist[ii];
+    const int *jlist = list->firstneigh[i];
+    const int jnum = list->numneigh[i];
+    const double xi = x[i][0], yi = x[i][1], zi = x[i][2];
+    const double ri2 = radius[i] * radius[i];
+    double ai = 0.0;    // in a register: area[i] may alias the area[j] stores of the row
+    for (int jj = 0; jj < jnum; jj++) {
+      const int j = jlist[jj] & NEIGHMASK;
+      const double *xj = x[j];
+      const double dx = xi - xj[0], dy = yi - xj[1], dz = zi - xj[2];
+      if (dx * dx + dy * dy + dz * dz >= rc2) continue;
+      ai += radius[j] * radius[j];
+      // a ghost's own rank (or, for a periodic image, its owned original) has the pair too
+      if (j < nlocal) area[j] += ri2;
+    }
+    area[i] += ai;
+  }
+}
+
 void FixSelfProp::update_held_factors()
 {
   const int nlocal = atom->nlocal;
@@ -282,15 +326,19 @@ void FixSelfProp::update_held_factors()
   if (!due && !fheld_unset) return;
   fheld_unset = false;
   bool built = false;
+  const double rc2 = rc * rc;
   for (int i = 0; i < nlocal; i++) {
     // every disk, in the group or not: one that joins a dynamic group holds a factor already
     if (!due && fheld[i] >= 0.0) continue;
-    if (occasional && !built) {
-      // LAMMPS builds it only when atoms were reneighboured since its last build
+    if (!built) {
+      // LAMMPS builds it only when atoms were reneighboured since its last build; a half
+      // list gives no disk its sum alone, so even one disk without a factor costs a pass
       neighbor->build_one(list);
+      accumulate_areas();
       built = true;
     }
-    fheld[i] = packing_factor(i);
+    const double f = 1.0 - area[i] / rc2 / c_star;
+    fheld[i] = f > 0.0 ? f : 0.0;
   }
 }
 
@@ -404,7 +452,7 @@ double FixSelfProp::compute_vector(int n)
 
 double FixSelfProp::memory_usage()
 {
-  return static_cast<double>(atom->nmax) * nperatom * sizeof(double);
+  return (static_cast<double>(atom->nmax) * nperatom + maxarea) * sizeof(double);
 }
 
 void FixSelfProp::grow_arrays(int nmax)

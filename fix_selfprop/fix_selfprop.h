@@ -55,6 +55,8 @@ class FixSelfProp : public Fix {
   double *fheld;          // per-atom f(C_i) of the last update (density_every > 1); < 0: not yet computed
   bool fheld_unset;       // some disk may lack a held factor (new, or read back): look off the schedule
   int nperatom;           // per-atom values that travel with an atom: theta and/or fheld
+  double *area;           // density_every > 1: sum of r_j^2 within rc of each owned disk, the update's scratch
+  int maxarea;
   class NeighList *list;
 
   // local tallies of the last post_force, reduced over ranks only when asked
@@ -64,6 +66,7 @@ class FixSelfProp : public Fix {
 
   double random_angle(tagint tag, bigint step) const;
   double packing_factor(int i) const;
+  void accumulate_areas();
   void update_held_factors();
   void reduce_tallies();
 };

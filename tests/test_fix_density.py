@@ -63,6 +63,32 @@ def test_disk_in_a_lattice_feels_the_formula(lmp_instance: Any, rc: float, shell
     assert f[0, 0] == pytest.approx(expect, rel=1e-14) and f[0, 1] == 0.0
 
 
+@pytest.mark.parametrize("every", ["", " every 7"])
+def test_every_disk_of_a_polydisperse_packing_feels_the_formula(lmp_instance: Any, every: str) -> None:
+    """A jittered lattice of radii 0.3-0.55, none touching, across the periodic edges: each
+    disk's force is m a (1 - C_i/C_star) along v, C_i summed here over the minimum images.
+    Unequal radii tell r_i^2 from r_j^2, so with every 7 (a half list, each pair added to
+    both disks) a pair given to the wrong disk or counted twice or not at all would show."""
+    rng = np.random.default_rng(11)
+    L, rc, c_star, a = 30.0, 2.5, 0.9, 2.0
+    pos = np.array([(1.0 + 1.2 * i, 1.0 + 1.2 * j) for i in range(24) for j in range(24)])
+    pos += rng.uniform(-0.05, 0.05, pos.shape)
+    radii = rng.uniform(0.3, 0.55, len(pos))
+    vel = rng.normal(size=pos.shape)
+    mass = rng.uniform(0.5, 2.0, len(pos))
+    disks = [{"x": p, "v": v, "r": r, "m": m} for p, v, r, m in zip(pos, vel, radii, mass, strict=True)]
+    f = _forces(lmp_instance, disks, f"{a} density {c_star} rc {rc}{every}", L=L, comm=rc + 0.5)
+    d = pos[:, None, :] - pos[None, :, :]
+    d -= L * np.round(d / L)
+    r = np.hypot(d[..., 0], d[..., 1]) + np.diag(np.full(len(pos), np.inf))
+    assert (r > radii[:, None] + radii[None, :]).all()  # no contact force
+    near = r < rc
+    c = near @ radii**2 / rc**2
+    assert 0.1 < c.min() and c.max() < c_star  # every factor between 0 and 1
+    expect = (mass * a * (1.0 - c / c_star))[:, None] * vel / np.hypot(vel[:, 0], vel[:, 1])[:, None]
+    np.testing.assert_allclose(f[:, :2], expect, rtol=1e-12, atol=0)
+
+
 def test_factor_is_held_until_a_multiple_of_every(lmp_instance: Any) -> None:
     """every 5: the lattice's centre keeps the factor of step 0 after its 6 nearest
     neighbours are deleted at step 2, through the setup of a run started there and steps
