@@ -250,9 +250,12 @@ void FixSelfProp::init()
                  rc, neighbor->skin, ghost, rc + neighbor->skin);
     // K = 1 keeps the full list and per-disk sums of the fix before every, to the bit; K > 1
     // takes a half list, about half the pairs to build and walk, all sums in one pass
+    // a perpetual list of custom cutoff holds pairs out to rc + skin; an occasional one only
+    // out to its cutoff, and build_one reuses it until the atoms are reneighboured, so its
+    // cutoff takes the skin too: a disk that moved inside rc since the build is counted
     neighbor->add_request(this, occasional ? NeighConst::REQ_OCCASIONAL | NeighConst::REQ_NEWTON_OFF
                                            : NeighConst::REQ_FULL)
-        ->set_cutoff(rc);
+        ->set_cutoff(occasional ? rc + neighbor->skin : rc);
   }
 }
 

@@ -228,3 +228,24 @@ def test_restart_of_other_options_is_refused(tmp_path: Any) -> None:
     with pytest.raises(RuntimeError, match="the restart file keeps 1 per-atom value"):
         run_deck(_jammed_deck("noise 1.0 seed 3 density 0.8 rc 2.5 every 7", "run 10",
                               read=str(tmp_path / "w" / "half.rst")), tmp_path / "r")
+
+
+@pytest.mark.parametrize("every", ["", " every 5"])
+def test_a_disk_that_moves_inside_rc_between_reneighbourings_is_counted(lmp_instance: Any, every: str) -> None:
+    """Disk 2 moves from r_c + 0.05 to r_c - 0.05 of disk 1, less than half the skin, so
+    LAMMPS does not reneighbour: the fix's list must hold pairs out to r_c + skin (a list
+    of cutoff r_c, built while disk 2 was outside, would miss it). Disk 1 stands still, its
+    velocity kept (no integrator), so its force is m a f with f = 1 - 0.25 / r_c^2 / C*."""
+    lmp = lmp_instance
+    rc, c_star, a = 2.0, 0.5, 1.0e-6
+    lmp.commands_string(head(L=30.0))
+    add_disks(lmp, [{"x": (15.0, 15.0), "v": (0.0, 1.0e-3)}, {"x": (15.0 + rc + 0.05, 15.0), "v": (-1.0, 0.0)}])
+    lmp.commands_string(PAIR + f"comm_modify cutoff {rc + 0.5}\ngroup mover id 2\n"
+                        "fix mv mover move linear -1.0 0.0 0.0\n"
+                        f"fix drive all selfprop {a} density {c_star} rc {rc}{every}\n"
+                        "thermo_style custom step nbuild\nthermo 20\nrun 20")
+    assert lmp.get_thermo("nbuild") == 0  # the situation this test is about
+    x = by_id(lmp, "x")
+    assert math.hypot(*(x[1, :2] - x[0, :2])) == pytest.approx(rc - 0.05)
+    f = by_id(lmp, "f")
+    np.testing.assert_allclose(f[0, 1], a * (1.0 - 0.25 / rc**2 / c_star), rtol=1e-9)
