@@ -91,7 +91,9 @@ def scene(name: str, updates: dict[str, Any], run: dict[str, float] | None = Non
 
 
 def drive_name(gamma: float, seed: int, noise: float = 0.0, c_star: float | None = None) -> str:
-    """One name per scene of sections 3 and 4, so that a scene both use is one run."""
+    """The run's name from the parameters sections 3 and 4 vary: section 4's plain drive
+    at gamma = 11 is section 3's D_r = 0 scene, under the same name (each section runs it
+    in its own directory)."""
     name = f"g{gamma:g}"
     if noise:
         name += f"-D{noise:g}"
