@@ -117,3 +117,27 @@ def test_example_sweeps_load_and_validate(name: str, axis: str, values: list[flo
     assert (s.box.lx, s.drive.a, s.run.t_equil, s.run.t_measure) == (15.0, 5.0, 10.0, 20.0)
     assert s.C == pytest.approx(0.45, abs=0.01)
     assert [st.value for st in chains[0].steps if st.direction == "up"] == [1.0, 3.0, 5.0, 7.0, 9.0, 11.0]
+
+
+def test_shift_result_per_packing_fraction(tmp_path: Path) -> None:
+    """Two packing fractions, each with its own D_r = 0 reference: the shift at each C is
+    its own seeds' mean gamma_c minus that C's reference; where no seed forms the vortex
+    the legs are bounds and give no shift; the table and figure are written."""
+    from selfprop.workflows.explore_drives import shift_result, shift_table, write_drives
+
+    low = _table("grid_noise", {0.0: [(8.0, 6.0), (8.5, 6.0), (9.0, 6.0)], 0.01: [(None, 7.0)] * 3})
+    high = _table("grid_noise", {0.0: [(4.0, 3.0), (4.5, 3.0), (5.0, 3.0)],
+                                 0.01: [(6.0, 3.0), (6.5, 3.0), (7.0, 3.0)]})
+    res = shift_result({0.6: high, 0.3: low})
+    assert [b["C"] for b in res["by_C"]] == [0.3, 0.6]
+    low_up = [r for r in res["by_C"][0]["records"] if r["direction"] == "up"]
+    assert low_up[0]["found"] and not low_up[1]["found"] and low_up[1]["bound"] == "above"
+    # the down legs have no vortex to lose either: both are bounds, so no shift at C = 0.3
+    assert res["by_C"][0]["shifts"] == []
+    (up_shift,) = [d for d in res["by_C"][1]["shifts"] if d["direction"] == "up"]
+    assert up_shift["shift"] == pytest.approx(2.0, abs=1e-6)
+    assert "| 0.6 | 0.01 | up |" in shift_table(res)
+    out = write_drives(tmp_path, high, _table("grid_density_c_star", DENSITY), shift={0.3: low, 0.6: high},
+                       formats=(".png",))
+    assert "noise_shift" in json.loads((tmp_path / "drives.json").read_text())
+    assert (tmp_path / "noise-shift.png").stat().st_size > 0 and len(out["figures"]) == 2
