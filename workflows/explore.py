@@ -293,9 +293,12 @@ def drives(out: Path, workers: int | None, force: bool, progress: Progress) -> d
         # a sweep's --force reruns every step; a chain's directory is named by its identity and
         # a step of other code is rerun in place, so a sweep has nothing that force would replace
         res = run_sweep(sweep_spec(which), out / which, force=False, workers=workers, progress=progress is not None)
-        if res.failures:
+        if res.failures:  # the chains that ran are kept; a rerun resumes them
+            from selfprop.errors import RunError
+
             f = res.failures[0]
-            raise RuntimeError(f"sweep {which}: {len(res.failures)} chains failed, first {f.failed_dir}: {f.failure}")
+            raise RunError(f"sweep {which}: {len(res.failures)} chain(s) failed, the first with: {f.failure}",
+                           f.failed_dir)
         tables[which] = res.table
     # the phase diagram's shift along C: the shift sweep's packing fractions and the noise
     # sweep's own (C = 0.45) at the shift sweep's D_r
