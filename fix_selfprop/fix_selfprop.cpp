@@ -249,10 +249,10 @@ void FixSelfProp::init()
       error->all(FLERR, "Fix selfprop density rc {} + skin {} exceeds the ghost cutoff {}: use comm_modify cutoff {}",
                  rc, neighbor->skin, ghost, rc + neighbor->skin);
     // K = 1 keeps the full list and per-disk sums of the fix before every, to the bit; K > 1
-    // takes a half list, about half the pairs to build and walk, all sums in one pass
-    // a perpetual list of custom cutoff holds pairs out to rc + skin; an occasional one only
-    // out to its cutoff, and build_one reuses it until the atoms are reneighboured, so its
-    // cutoff takes the skin too: a disk that moved inside rc since the build is counted
+    // takes a half list, about half the pairs to build and walk, all sums in one pass. A
+    // perpetual list of custom cutoff holds pairs out to rc + skin, an occasional one only out
+    // to its cutoff, and build_one reuses it until the atoms are reneighboured: its cutoff
+    // takes the skin, so that a disk that moved inside rc since the build is counted
     neighbor->add_request(this, occasional ? NeighConst::REQ_OCCASIONAL | NeighConst::REQ_NEWTON_OFF
                                            : NeighConst::REQ_FULL)
         ->set_cutoff(occasional ? rc + neighbor->skin : rc);
@@ -281,7 +281,13 @@ double FixSelfProp::packing_factor(int i) const
     const double r = radius[j];
     area += (dx * dx + dy * dy + dz * dz < rc2) ? r * r : 0.0;
   }
-  const double f = 1.0 - area / rc2 / c_star;
+  return factor_of_area(area);
+}
+
+double FixSelfProp::factor_of_area(double area) const
+{
+  // area: sum of r_j^2 within rc, so C_i = area / rc^2 (pi cancels)
+  const double f = 1.0 - area / (rc * rc) / c_star;
   return f > 0.0 ? f : 0.0;
 }
 
@@ -329,7 +335,6 @@ void FixSelfProp::update_held_factors()
   if (!due && !fheld_unset) return;
   fheld_unset = false;
   bool built = false;
-  const double rc2 = rc * rc;
   for (int i = 0; i < nlocal; i++) {
     // every disk, in the group or not: one that joins a dynamic group holds a factor already
     if (!due && fheld[i] >= 0.0) continue;
@@ -340,8 +345,7 @@ void FixSelfProp::update_held_factors()
       accumulate_areas();
       built = true;
     }
-    const double f = 1.0 - area[i] / rc2 / c_star;
-    fheld[i] = f > 0.0 ? f : 0.0;
+    fheld[i] = factor_of_area(area[i]);
   }
 }
 

@@ -66,6 +66,7 @@ class FixSelfProp : public Fix {
 
   double random_angle(tagint tag, bigint step) const;
   double packing_factor(int i) const;
+  double factor_of_area(double area) const;
   void accumulate_areas();
   void update_held_factors();
   void reduce_tallies();
