@@ -141,10 +141,6 @@ def explore(out: str | Path, sections: Sequence[str] | None = None, *, workers: 
     from selfprop.workflows.explore import SECTIONS
     from selfprop.workflows.explore import explore as run_explorations
 
-    chosen = list(SECTIONS if sections is None else sections)
-    for s in chosen:  # before the output directory is made
-        if s not in SECTIONS:
-            raise SceneError("section", s, "is not an exploration", f"use one of {', '.join(SECTIONS)}")
-    return run_explorations(out, chosen, workers=workers, force=force,
+    return run_explorations(out, list(SECTIONS if sections is None else sections), workers=workers, force=force,
                             progress=(lambda m: print(f"selfprop: {m}", file=sys.stderr, flush=True)) if progress
                             else None)

@@ -318,7 +318,6 @@ def density_every(out: Path, workers: int | None, force: bool, progress: Progres
 
     rows = ede.run_all(out, [1, 50, 100, 200], range(1, 9), force=force, workers=workers, progress=progress)
     records = ede.table(rows)
-    write_json(out / "density_every.json", {"runs": rows, "table": records})
     return {"rows": rows, "table": records, "markdown": ede.markdown(records)}
 
 
@@ -344,13 +343,15 @@ def explore(out: str | Path, sections: Sequence[str] = SECTIONS, *, workers: int
     made of several calls says so."""
     import json
 
+    from selfprop.errors import SceneError
     from selfprop.rundir import code_hash, locked
 
+    # checked before the output directory is made (the lock creates it)
     unknown = [s for s in sections if s not in RUNNERS]
     if unknown:
-        from selfprop.errors import SceneError
-
         raise SceneError("section", unknown[0], "is not an exploration", f"use one of {', '.join(SECTIONS)}")
+    if workers is not None and workers < 1:
+        raise SceneError("--workers", workers, "must be >= 1", "give e.g. --workers 2, or leave it out (one per core)")
     out = Path(out)
     workers = workers or os.cpu_count() or 1
     with locked(out, "-o", "explore"):

@@ -10,15 +10,9 @@ from typing import Any
 def _cmd_explore(args: argparse.Namespace) -> int:
     from selfprop.api import explore
     from selfprop.cli import _writable_dir
-    from selfprop.errors import SceneError
     from selfprop.workflows.explore import SECTIONS
 
-    for s in args.sections:
-        if s not in SECTIONS:
-            raise SceneError("section", s, "is not an exploration", f"use one of {', '.join(SECTIONS)}")
-    if args.workers is not None and args.workers < 1:
-        raise SceneError("--workers", args.workers, "must be >= 1", "give e.g. --workers 2")
-    out = _writable_dir(args.output)
+    out = _writable_dir(args.output)  # proves it writable without making it
     record = explore(out, args.sections or None, workers=args.workers, force=args.force)
     print((out / "explore.md").read_text(), end="")
     print(f"done: {len(args.sections) or len(SECTIONS)} sections in {record['call_wall_time_s']:.0f} s; "
