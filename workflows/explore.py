@@ -42,6 +42,7 @@ from selfprop.files import write_json, write_text
 from selfprop.scene import Scene, resolve_dt, scene_from_dict, set_dotted
 from selfprop.workflows.batch import Job, run_scenes
 from selfprop.workflows.explore_density_every import COMMON_SCENE
+from selfprop.workflows.explore_rectangle import seed_mean
 
 Progress = Callable[[str], None] | None
 
@@ -134,13 +135,6 @@ def _checks(rows: Sequence[dict[str, Any]]) -> str:
     return (", ".join(tags) or "none").replace("|", "\\|")
 
 
-def _mean_sem(values: Sequence[Any]) -> tuple[float, float]:
-    v = np.array([float(x) for x in values if x is not None], dtype=float)
-    if v.size == 0:
-        return math.nan, math.nan
-    return float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
-
-
 # ----------------------------------------------------------------- section 1
 def vortex_fractions(frames: pd.DataFrame, t_start: float) -> dict[str, Any]:
     """Of the frames in the measuring window (t >= t_start): the fraction with 0, 1, 2 and
@@ -176,9 +170,9 @@ def rectangles(out: Path, workers: int | None, force: bool, progress: Progress) 
     lines += ["", "| aspect | abs(order), mean ± s.e. | En, mean ± s.e. | steady windows |", "|---|---|---|---|"]
     for aspect in (1, 2, 3):
         rs = [r for r in rows if r["aspect"] == aspect]
-        o, oe = _mean_sem([r["abs_order"] for r in rs])
-        e, ee = _mean_sem([r["En"] for r in rs])
-        lines.append(f"| {aspect} | {_pm(o, oe)} | {_pm(e, ee)} | {sum(bool(r['steady']) for r in rs)} of {len(rs)} |")
+        o, e = seed_mean([r["abs_order"] for r in rs]), seed_mean([r["En"] for r in rs])
+        lines.append(f"| {aspect} | {_pm(o['mean'], o['sem'])} | {_pm(e['mean'], e['sem'])} | "
+                     f"{sum(bool(r['steady']) for r in rs)} of {len(rs)} |")
     return {"rows": rows, "markdown": "\n".join(lines) + "\n"}
 
 
@@ -245,11 +239,11 @@ def _drive_table(rows: Sequence[dict[str, Any]], key: str, label: str) -> str:
         groups.setdefault((r["gamma"], r[key]), []).append(r)
     for (gamma, value), rs in groups.items():
         rs = sorted(rs, key=lambda r: r["seed"])
-        e, ee = _mean_sem([r["En"] for r in rs])
+        e = seed_mean([r["En"] for r in rs])
         shown = "off" if value is None else f"{value:g}"
         lines.append(f"| {gamma:g} | {shown} | {', '.join(r['phase'] for r in rs)} | "
                      f"{', '.join(_pm(r['order'], r['order_err']) for r in rs)} | "
-                     f"{', '.join(_pm(r['En'], r['En_err']) for r in rs)} | {_pm(e, ee)} | "
+                     f"{', '.join(_pm(r['En'], r['En_err']) for r in rs)} | {_pm(e['mean'], e['sem'])} | "
                      f"{sum(bool(r['steady']) for r in rs)} of {len(rs)} | {_checks(rs)} |")
     return "\n".join(lines) + "\n"
 
