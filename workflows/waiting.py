@@ -282,19 +282,19 @@ def analyse(out: str | Path, plan: dict[float, SweepSpec] | None = None,
     spec0 = next(iter(plan.values()))
     sweeps = {t: json.loads((out / "runs" / sweep_name(t) / "sweep.json").read_text()) for t in plan}
     code = {t: s.get("code_hash") for t, s in sweeps.items()}
-    result = {
+    conv = convergence(records)
+    result: dict[str, Any] = {
         "point": {k: spec0.base[s][k] for s, k in (("box", "L"), ("disks", "C"), ("drive", "a"), ("contact", "Y"))},
         "protocol": {"durations": sorted(plan), "equil_fraction": EQUIL_FRACTION, "gammas": spec0.values,
                      "refine": spec0.refine, "seeds": spec0.grid["disks.seed"], "direction": spec0.direction},
         "durations": records,
-        "convergence": convergence(records),
+        "convergence": conv,
         "failures": failures or [],
         "rate_disk_steps_per_s": sum(r["disk_steps"] for r in records) / sum(r["lammps_s"] for r in records),
         "runs_code_hash": sorted(set(code.values()), key=str),
         # each sweep table records the run's wall time up to its collection: the last is the run's
         "run_wall_time_s": max(float(s.get("wall_time_s") or 0.0) for s in sweeps.values()),
     }
-    conv = result["convergence"]
     # the shortest step that agrees with every longer one; the longest when none does
     chosen = conv.get("shortest_converged") or conv.get("reference_t_step")
     result["recommended_t_step"] = chosen
