@@ -96,7 +96,8 @@ def test_every_pin_lies_in_pyproject_ranges():
             continue
         name = lock.canonical(req.name)
         assert name in pins, f"{req} is not locked"
-        assert req.specifier.contains(Version(pins[name]), prereleases=True), f"lock pins {name}=={pins[name]}, outside {req}"
+        pinned = Version(pins[name])
+        assert req.specifier.contains(pinned, prereleases=True), f"lock pins {name}=={pinned}, outside {req}"
 
 
 @pytest.mark.skipif(not (ROOT / ".venv").exists() or Path(sys.prefix).resolve() != (ROOT / ".venv").resolve(),
