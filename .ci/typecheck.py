@@ -1,6 +1,6 @@
 """mypy over the package as it is installed: selfprop.analysis, selfprop.workflows, ...
 live in top-level folders (pyproject's [tool.setuptools.package-dir]), which mypy cannot
-map, so a cross-package import (``from selfprop.workflows.phase import ...``) would stay
+map, so a cross-package import (``from selfprop.analysis.phase import ...``) would stay
 unresolved and unchecked. This lays the installed layout out as symlinks under
 build/typecheck and runs mypy there with the settings of [tool.mypy]."""
 
@@ -25,7 +25,7 @@ def main() -> int:
     top = TREE / "selfprop"
     top.mkdir(parents=True)
     for f in (ROOT / dirs["selfprop"]).iterdir():
-        if f.suffix in (".py", ".typed"):
+        if f.suffix in (".py", ".typed") or (f / "__init__.py").is_file():  # modules, and subpackages (cli)
             os.symlink(f, top / f.name)
     for name, folder in sorted(dirs.items()):
         if name == "selfprop" or name.count(".") > 1:  # nested packages come with their parent's folder

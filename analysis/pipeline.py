@@ -41,10 +41,10 @@ from selfprop.analysis.dump import COMPRESSIONS, DumpIndex, Frame, compression, 
 from selfprop.analysis.errors import ChangingSystemWarning, InputError
 from selfprop.analysis.stats import Estimate, mean_with_error
 from selfprop.analysis.steady import NOT_APPLICABLE, measurement_start, phase_rule_exclusions
+from selfprop.analysis.summary import window_averages
 from selfprop.analysis.vortices import find_vortices
 from selfprop.files import write_frame
 from selfprop.rundir import THERMO_TABLES
-from selfprop.summary import window_averages
 
 DUMP_PATTERNS = ("*.lammpstrj", "dump.*", "*.dump", *(f"*.lammpstrj.{z}" for z in ("gz", "bz2", "xz")))
 #: how much of a file is read to tell what it is

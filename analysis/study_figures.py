@@ -1,5 +1,5 @@
 """The figures of ``selfprop reproduce`` (fig1-fig7), drawn from the sweep tables and
-transitions of workflows/reproduce.py; the text about them is workflows/report.py's."""
+transitions of workflows/studies/reproduce.py; the text about them is workflows/studies/report.py's."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from selfprop.analysis.figures import FORMATS, save
-from selfprop.workflows.phase import (
+from selfprop.analysis.phase import (
     P_MISFIT,
     STATE_EQUATION_C_MIN,
     STATE_EQUATION_ERR_FLOOR,

@@ -4,7 +4,7 @@
 :mod:`selfprop.analysis.steady`) and returns a :class:`Verdict`: ``steady`` and one plain
 sentence per failed test. ``selfprop run``, sweep steps and ``selfprop analyze`` call
 :func:`judge_table` on their window; the fits and phase rules of the sweeps use only
-steady windows (workflows/phase.py).
+steady windows (analysis/phase.py).
 
 * **drift**: the means of the window's first and last thirds, each with its
   autocorrelation-corrected error, differ by more than ``DRIFT_Z`` standard errors of their

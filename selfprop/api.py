@@ -123,7 +123,7 @@ def reproduce(mode: str, out: str | Path, *, workers: int | None = None, schedul
               force: bool = False, movie: bool = False, progress: bool = True) -> dict[str, Any]:
     """The study's experiments, as ``selfprop reproduce``: ``mode`` "quick" or "full";
     writes the figures, report.md and report.json to ``out``; returns the report."""
-    from selfprop.workflows.reproduce import reproduce as reproduce_study
+    from selfprop.workflows.studies.reproduce import reproduce as reproduce_study
 
     if mode not in ("quick", "full", "smoke"):  # before the output directory is made
         raise SceneError("mode", mode, "is not a reproduction", "give 'quick' (minutes) or 'full' (the study's)")
@@ -134,12 +134,12 @@ def reproduce(mode: str, out: str | Path, *, workers: int | None = None, schedul
 def explore(out: str | Path, sections: Sequence[str] | None = None, *, workers: int | None = None,
             force: bool = False, progress: bool = True) -> dict[str, Any]:
     """The explorations beyond the study, as ``selfprop explore`` (docs/explorations.md):
-    ``sections`` among selfprop.workflows.explore.SECTIONS (None: all); returns the record
+    ``sections`` among selfprop.workflows.studies.explore.SECTIONS (None: all); returns the record
     of explore.json (each section's wall time; its numbers in OUT/SECTION/results.json)."""
     import sys
 
-    from selfprop.workflows.explore import SECTIONS
-    from selfprop.workflows.explore import explore as run_explorations
+    from selfprop.workflows.studies.explore import SECTIONS
+    from selfprop.workflows.studies.explore import explore as run_explorations
 
     return run_explorations(out, list(SECTIONS if sections is None else sections), workers=workers, force=force,
                             progress=(lambda m: print(f"selfprop: {m}", file=sys.stderr, flush=True)) if progress

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from selfprop.analysis.summary import steady_state, summarize
 from selfprop.deck import Deck, checked_render, write_deck
 from selfprop.engine import (
     RESUME_MARK_PREFIX,
@@ -65,7 +66,6 @@ from selfprop.rundir import (
     scene_identity,
 )
 from selfprop.scene import Scene, scene_from_dict
-from selfprop.summary import steady_state, summarize
 
 log = logging.getLogger(__name__)
 

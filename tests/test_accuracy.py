@@ -13,7 +13,7 @@ from selfprop import mapping
 from selfprop.cli import main
 from selfprop.initial import make_state
 from selfprop.scene import tc_undamped
-from selfprop.workflows.accuracy import (
+from selfprop.workflows.studies.accuracy import (
     FULL,
     QUICK,
     QUICK_STIFFNESS,

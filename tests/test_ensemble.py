@@ -1,4 +1,4 @@
-"""Seed ensembles (selfprop/ensemble.py, ``selfprop run --seeds K``): the statistics
+"""Seed ensembles (workflows/ensemble.py, ``selfprop run --seeds K``): the statistics
 across seeds, the run directories, reuse and refusals."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from selfprop import cli
-from selfprop.ensemble import aggregate
+from selfprop.workflows.ensemble import aggregate
 
 #: 12 soft disks for half a time unit: a fraction of a second per run
 TINY = """\

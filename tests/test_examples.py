@@ -89,7 +89,7 @@ def test_sweep_example_runs(name: str, tmp_path: Path) -> None:
 @pytest.mark.parametrize("name, phase", [("gas.toml", "disordered"), ("vortex-snapshot.toml", "vortex")])
 def test_scene_example_as_written_reaches_its_phase(name: str, phase: str, tmp_path: Path) -> None:
     """Run as written (30 time units, 2-4 s here): the gas stays disordered, the snapshot scene turns."""
-    from selfprop.workflows.phase import phase_of
+    from selfprop.analysis.phase import phase_of
 
     summary = run_scene(load_scene(EXAMPLES / name), tmp_path / "run")
     assert phase_of(summary["order"], summary["order_err"]) == phase, summary

@@ -1,4 +1,4 @@
-"""workflows/explore.py (`selfprop explore`): its scenes, its measures on known inputs, and
+"""workflows/studies/explore.py (`selfprop explore`): its scenes, its measures on known inputs, and
 one section run end to end (the periodic stream, whose physics is exact)."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from selfprop.cli import main as cli_main
-from selfprop.workflows import explore as ex
 from selfprop.workflows.batch import Job, run_scenes
+from selfprop.workflows.studies import explore as ex
 from selfprop.workflows.sweep import load_sweep
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

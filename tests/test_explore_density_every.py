@@ -1,4 +1,4 @@
-"""workflows/explore_density_every.py: the density drive's observables against its update period."""
+"""workflows/studies/explore_density_every.py: the density drive's observables against its update period."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from selfprop.workflows import explore_density_every as ede
+from selfprop.workflows.studies import explore_density_every as ede
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 

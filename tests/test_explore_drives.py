@@ -1,4 +1,4 @@
-"""workflows/explore_drives.py: hand-made sweep tables into the drives.json records, and the
+"""workflows/studies/explore_drives.py: hand-made sweep tables into the drives.json records, and the
 example sweep files it reads the output of."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from selfprop.workflows.explore_drives import drive_records, drives_result, main
-from selfprop.workflows.phase import VORTEX_THRESHOLD
+from selfprop.analysis.phase import VORTEX_THRESHOLD
+from selfprop.workflows.studies.explore_drives import drive_records, drives_result, main
 from selfprop.workflows.sweep import build_chains, load_sweep
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -123,7 +123,7 @@ def test_shift_result_per_packing_fraction(tmp_path: Path) -> None:
     """Two packing fractions, each with its own D_r = 0 reference: the shift at each C is
     its own seeds' mean gamma_c minus that C's reference; where no seed forms the vortex
     the legs are bounds and give no shift; the table and figure are written."""
-    from selfprop.workflows.explore_drives import shift_result, shift_table, write_drives
+    from selfprop.workflows.studies.explore_drives import shift_result, shift_table, write_drives
 
     low = _table("grid_noise", {0.0: [(8.0, 6.0), (8.5, 6.0), (9.0, 6.0)], 0.01: [(None, 7.0)] * 3})
     high = _table("grid_noise", {0.0: [(4.0, 3.0), (4.5, 3.0), (5.0, 3.0)],

@@ -1,4 +1,4 @@
-"""workflows/explore_rectangle.py: the scenes it runs and the times it reads off a run's series."""
+"""workflows/studies/explore_rectangle.py: the scenes it runs and the times it reads off a run's series."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from selfprop.workflows.explore_rectangle import (
+from selfprop.workflows.studies.explore_rectangle import (
     main,
     merge_times,
     scene_for,
@@ -89,7 +89,7 @@ def test_bad_input_is_one_line_and_exit_2_before_any_run(args: list[str], named:
 def test_the_vortex_count_figure_is_written(tmp_path: Path) -> None:
     """The figure of the counts and the order over time, from synthetic frames (it once
     imported a saving helper that had been renamed, and only a real run reached it)."""
-    from selfprop.workflows.explore_rectangle import _frames_figure
+    from selfprop.workflows.studies.explore_rectangle import _frames_figure
 
     frames = _frames([2, 2, 2, 1, 1, 1, 1, 1])
     thermo = pd.DataFrame({"time": frames["time"], "order": np.linspace(0.0, 0.7, len(frames))})

@@ -1,4 +1,4 @@
-"""gamma_c over seed ensembles (workflows/phase.py ensemble_transitions) on hand-made
+"""gamma_c over seed ensembles (analysis/phase.py ensemble_transitions) on hand-made
 sweep tables with exact answers."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import statistics
 import pandas as pd
 import pytest
 
-from selfprop.workflows.phase import (
+from selfprop.analysis.phase import (
     add_phases,
     ensemble_transitions,
     scaling_law,

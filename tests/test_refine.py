@@ -11,8 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from selfprop.analysis.phase import transition
 from selfprop.errors import SceneError
-from selfprop.workflows.phase import transition
 from selfprop.workflows.refine import _known_of, crossings, inside, refined_legs, run_refined, settled_by_seeds
 from selfprop.workflows.sweep import ChainResult, build_chains, collect, sweep_from_dict
 

@@ -13,15 +13,15 @@ from typing import Any
 import pandas as pd
 import pytest
 
-from selfprop.cli import main
-from selfprop.workflows.phase import (
+from selfprop.analysis.phase import (
     Transition,
     constant_exponent_range,
     local_exponents,
     phase_of,
     scaling_law_in_range,
 )
-from selfprop.workflows.report import (
+from selfprop.cli import main
+from selfprop.workflows.studies.report import (
     floor_sentence,
     hysteresis_sentence,
     hysteresis_trend,
@@ -31,7 +31,14 @@ from selfprop.workflows.report import (
     size_sentence,
     size_trend,
 )
-from selfprop.workflows.reproduce import Plan, base_scene, estimate_cost, make_plan, refined_steps_max, reproduce
+from selfprop.workflows.studies.reproduce import (
+    Plan,
+    base_scene,
+    estimate_cost,
+    make_plan,
+    refined_steps_max,
+    reproduce,
+)
 from selfprop.workflows.sweep import SweepSpec, build_chains
 
 

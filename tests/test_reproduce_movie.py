@@ -7,7 +7,7 @@ from pathlib import Path
 from PIL import Image
 
 from selfprop.analysis.dump import scan_dump
-from selfprop.workflows.reproduce import MOVIE_NAME, reproduce
+from selfprop.workflows.studies.reproduce import MOVIE_NAME, reproduce
 
 
 def test_smoke_reproduction_writes_the_vortex_movie(tmp_path: Path) -> None:

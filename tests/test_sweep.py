@@ -11,8 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from selfprop.errors import SceneError
-from selfprop.workflows.phase import (
+from selfprop.analysis.phase import (
     Transition,
     add_phases,
     phase_of,
@@ -20,6 +19,7 @@ from selfprop.workflows.phase import (
     state_equation,
     transition,
 )
+from selfprop.errors import SceneError
 from selfprop.workflows.sweep import build_chains, run_sweep, sweep_from_dict
 
 # small and soft, so each step costs a fraction of a second

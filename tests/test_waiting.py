@@ -1,4 +1,4 @@
-"""The step-duration experiment (workflows/waiting.py): its plan is the one its docstring
+"""The step-duration experiment (workflows/studies/waiting.py): its plan is the one its docstring
 states, the hysteresis width and its error come from each seed's own pair of legs, and a
 tiny run writes waiting.json and the figure."""
 
@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
+from selfprop.analysis.phase import Transition
 from selfprop.errors import SceneError
-from selfprop.workflows import waiting
-from selfprop.workflows.phase import Transition
-from selfprop.workflows.reproduce import base_scene
+from selfprop.workflows.studies import waiting
+from selfprop.workflows.studies.reproduce import base_scene
 
 
 def tr(direction: str, seed: int, gc: float, err: float, found: bool = True) -> Transition:

@@ -1,5 +1,5 @@
 """Independent scenes, each in its own run directory, on a local process pool: the runs of
-the explorations (workflows/explore.py), which are not chains of a continuation."""
+the explorations (workflows/studies/explore.py), which are not chains of a continuation."""
 
 from __future__ import annotations
 

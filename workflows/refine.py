@@ -1,7 +1,7 @@
 """Adaptive refinement of the gamma grid near each transition.
 
 A chain's coarse pass runs its continuation values (gamma up, then down). Where a leg
-crosses the phase threshold (workflows/phase.py :func:`transition`: the two steps that
+crosses the phase threshold (analysis/phase.py :func:`transition`: the two steps that
 bracket its first crossing), a *refined leg* runs the values strictly inside that
 bracket at the chain's first refinement step (0.5, say), and the next level refines the
 new, narrower bracket at the next step (0.25), and so on (``Chain.refine``). A refined
@@ -39,9 +39,9 @@ from typing import Any
 
 import pandas as pd
 
+from selfprop.analysis.phase import VORTEX_THRESHOLD, Transition, transition
 from selfprop.rundir import identity
 from selfprop.scene import scene_from_dict, set_dotted
-from selfprop.workflows.phase import VORTEX_THRESHOLD, Transition, transition
 from selfprop.workflows.sweep import RESTART_NAME, Chain, ChainResult, Step, execute_chains
 
 #: values closer than this are one value (the grids are multiples of 2^-k)
@@ -88,7 +88,7 @@ def _table(summaries: list[dict[str, Any]]) -> pd.DataFrame:
     is where the leg's phase changes, and every step has a phase whether its window is
     steady or not (a fit over the few steady steps of a long-step sweep jumped between
     them and refined far outside the crossing). The gamma_c quoted afterwards still comes
-    from the steady-only rule of workflows/phase.py."""
+    from the steady-only rule of analysis/phase.py."""
     return pd.DataFrame([{k: s.get(k) for k in ("gamma", "value", "order", "order_err", "direction", "L", "C",
                                                 "a", "Y")} for s in summaries])
 

@@ -40,6 +40,7 @@ from typing import Any
 
 import pandas as pd
 
+from selfprop.analysis.phase import clear_phase
 from selfprop.errors import RunError, SceneError, read_input
 from selfprop.files import write_frame, write_json
 from selfprop.guards import preflight
@@ -57,7 +58,6 @@ from selfprop.scene import (
     scene_from_dict,
     set_dotted,
 )
-from selfprop.workflows.phase import clear_phase
 
 RESTART_NAME = FINAL_RESTART
 DIRECTIONS = ("up", "down", "up_down")

@@ -12,9 +12,9 @@ import pandas as pd
 import pytest
 from scipy.signal import lfilter
 
+from selfprop.analysis.phase import state_equation, steady_selection
 from selfprop.analysis.verdict import DRIFT_Z, MIN_AUTOCORR_TIMES, judge, judge_table
 from selfprop.cli import main
-from selfprop.workflows.phase import state_equation, steady_selection
 
 
 def ar1(tau: float, n: int, seed: int, sd: float = 1.0) -> np.ndarray:
@@ -151,7 +151,7 @@ def test_fits_use_steady_windows_and_say_what_they_left_out() -> None:
 
 
 def test_calibration_ratios_are_exact_on_handmade_summaries() -> None:
-    from selfprop.workflows.calibration import seed_ratios, sem_of_length
+    from selfprop.workflows.studies.calibration import seed_ratios, sem_of_length
 
     runs = [{"E": e, "E_err": 1.0, "order": o, "order_err": 0.01} for e, o in ((10.0, 0.7), (12.0, -0.7), (14.0, 0.7))]
     t = seed_ratios(runs, ("E", "order"), fold_order=True).set_index("quantity")

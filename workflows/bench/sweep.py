@@ -26,7 +26,7 @@ def sweep_spec(n_gamma: int, t_equil: float, t_measure: float, grid: dict[str, l
     """Chains of the quick reproduction's kind: its base scene (L = 15, C = 0.45) and its
     gamma grid (first n_gamma values, up then down), 4 chains (2 a x 2 seeds) so that
     2 workers share the work evenly."""
-    from selfprop.workflows.reproduce import base_scene, make_plan
+    from selfprop.workflows.studies.reproduce import base_scene, make_plan
     from selfprop.workflows.sweep import SweepSpec
 
     gammas = make_plan("quick").gammas[:n_gamma]
@@ -49,7 +49,7 @@ def run_overhead(workdir: Path, *, n: int = 400, steps: int = 10_000, repeats: i
     """What a sweep step costs besides its LAMMPS loop, for an n-disk, steps-step run (in
     process, as the sweep runs one-rank steps), fresh and continued from a restart; and
     the pieces of that cost, each timed alone."""
-    from selfprop.workflows.reproduce import base_scene
+    from selfprop.workflows.studies.reproduce import base_scene
     from selfprop.workflows.sweep import RESTART_NAME, Step, physics_version, run_step
 
     root = workdir / "overhead"
@@ -244,7 +244,7 @@ QUICK_SAMPLE = ("hysteresis", "state", "stiffness")
 
 def quick_sample_chains(root: Path, sweeps: Sequence[str] = QUICK_SAMPLE) -> list[Any]:
     """The unique chains of the named sweeps of the quick reproduction, under root."""
-    from selfprop.workflows.reproduce import make_plan
+    from selfprop.workflows.studies.reproduce import make_plan
     from selfprop.workflows.sweep import build_chains
 
     plan = make_plan("quick")

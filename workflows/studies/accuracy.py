@@ -34,7 +34,7 @@ For dt = t_c/k (t_c = pi/sqrt(2Y), the undamped pair contact time) and each inte
 averages are not significantly above it (|err| - 2 sigma < tol), for that k and every
 finer one.
 
-:func:`run_stiffness` (``python -m selfprop.workflows.accuracy stiffness OUT``) moves the
+:func:`run_stiffness` (``python -m selfprop.workflows.studies.accuracy stiffness OUT``) moves the
 stiffness Y at fixed restitution (gamma ~ sqrt(Y)) with the same paired runs, and brackets
 the transition against Y.
 """
@@ -1067,10 +1067,10 @@ def stiffness_markdown(bias: pd.DataFrame, bracket: pd.DataFrame, cfg: StudyConf
     return "\n".join(lines) + "\n"
 
 
-if __name__ == "__main__":  # python -m selfprop.workflows.accuracy stiffness OUT [--quick]
+if __name__ == "__main__":  # python -m selfprop.workflows.studies.accuracy stiffness OUT [--quick]
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m selfprop.workflows.accuracy",
+    ap = argparse.ArgumentParser(prog="python -m selfprop.workflows.studies.accuracy",
                                  description="the stiffness at fixed restitution (docs/accuracy.md)")
     ap.add_argument("what", choices=["stiffness"])
     ap.add_argument("output")

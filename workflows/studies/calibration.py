@@ -1,5 +1,5 @@
 """The measurements behind analysis/verdict.py's thresholds and the seed calibration of
-the error bars (docs/measurement.md): ``python -m selfprop.workflows.calibration OUT``.
+the error bars (docs/measurement.md): ``python -m selfprop.workflows.studies.calibration OUT``.
 
 * :func:`ar1_bias`: the Sokal error bar of :func:`~selfprop.analysis.stats.mean_with_error`
   against the exact standard error of the mean, on AR(1) series of known tau, as a function

@@ -46,9 +46,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from selfprop.analysis.phase import bound_text
     from selfprop.cli import _writable_dir
-    from selfprop.workflows.phase import bound_text
-    from selfprop.workflows.reproduce import reproduce
+    from selfprop.workflows.studies.reproduce import reproduce
 
     _check_scheduler(args.scheduler)
     out = _writable_dir(args.output)

@@ -1,11 +1,11 @@
 """gamma_c up and down against the drive's noise and with the density drive, over seeds.
 
-    python -m selfprop.workflows.explore_drives DIR
+    python -m selfprop.workflows.studies.explore_drives DIR
 
 DIR holds the two sweeps of examples/noise-gamma-c.toml (DIR/noise: ``drive.noise`` = D_r
 on the grid) and examples/density-gamma-c.toml (DIR/density: ``drive.density_c_star`` = C*),
 each a ``selfprop sweep`` output with a ``disks.seed`` grid axis. For every grid value and
-leg (up, down) gamma_c is :func:`selfprop.workflows.phase.ensemble_transitions`' mean over
+leg (up, down) gamma_c is :func:`selfprop.analysis.phase.ensemble_transitions`' mean over
 the seeds, with its seed and fit errors, ``n_seeds`` and, where some chain did not cross
 inside the swept range, the bound instead. The density drive's reference (C* off) is the
 noise sweep's D_r = 0 chains: the same scenes, run once.
@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from selfprop.analysis.phase import VORTEX_THRESHOLD, add_phases, bound_text, ensemble_transitions
 from selfprop.files import write_json, write_text
-from selfprop.workflows.phase import VORTEX_THRESHOLD, add_phases, bound_text, ensemble_transitions
 
 #: the sweep directories under DIR and the grid column of the drive each varies
 SWEEPS = {"noise": "grid_noise", "density": "grid_density_c_star"}
@@ -261,7 +261,7 @@ def write_drives(root: Path, noise: pd.DataFrame, density: pd.DataFrame,
 def main(argv: Sequence[str] | None = None) -> int:
     from selfprop.errors import SceneError
 
-    p = argparse.ArgumentParser(prog="python -m selfprop.workflows.explore_drives", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m selfprop.workflows.studies.explore_drives", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("dir", help="directory holding the sweeps noise/ and density/")
     args = p.parse_args(argv)

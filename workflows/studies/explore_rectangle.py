@@ -1,6 +1,6 @@
 """Two counter-rotating vortices in rectangles: how long they last, and what follows.
 
-    python -m selfprop.workflows.explore_rectangle -o DIR [--aspects 1 2 3] [--seeds 1 2 3 4 5 6] [--t-end 150]
+    python -m selfprop.workflows.studies.explore_rectangle -o DIR [--aspects 1 2 3] [--seeds 1 2 3 4 5 6] [--t-end 150]
 
 Every run starts from the prepared state ``disks.init_velocity = "two_vortices"`` (one rigid
 rotation per half of the box, of opposite senses) in an ``aspect * Ly`` by ``Ly`` box with the
@@ -212,7 +212,7 @@ def _snapshots(scene: Scene, run_dir: Path, frames: pd.DataFrame, times: dict[st
 
 def window_mean(windows: Sequence[dict[str, Any] | None]) -> dict[str, Any]:
     """:func:`seed_mean` of the windows' En over the steady windows only, and which were left
-    out and why (workflows/phase.py's convention); over every window, with ``steady_only``
+    out and why (analysis/phase.py's convention); over every window, with ``steady_only``
     false, where none is steady."""
     from selfprop.analysis.verdict import exclusion_note
 
@@ -318,7 +318,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from selfprop.cli import _writable_dir
     from selfprop.errors import SceneError
 
-    p = argparse.ArgumentParser(prog="python -m selfprop.workflows.explore_rectangle", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m selfprop.workflows.studies.explore_rectangle", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-o", "--output", required=True, help="output directory (runs in it are reused)")
     p.add_argument("--aspects", type=float, nargs="+", default=[1.0, 2.0, 3.0], help="Lx / Ly (default 1 2 3)")

@@ -1,6 +1,6 @@
 """The density drive's update period: E, <|M|> and the mean factor f against drive.density_every.
 
-    python -m selfprop.workflows.explore_density_every DIR [--every 1 50 100 200] [--seeds 8]
+    python -m selfprop.workflows.studies.explore_density_every DIR [--every 1 50 100 200] [--seeds 8]
 
 Runs the common scene of docs/explorations.md (examples/drives-scene.toml) with the density
 drive at C* = 0.7, r_c = 2, in the vortex (gamma = 11) and in the gas (gamma = 2), for every
@@ -129,7 +129,7 @@ def markdown(records: Sequence[dict[str, Any]]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m selfprop.workflows.explore_density_every", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m selfprop.workflows.studies.explore_density_every", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("directory", type=Path)
     ap.add_argument("--every", type=int, nargs="+", default=[1, 50, 100, 200])

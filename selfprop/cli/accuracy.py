@@ -1,4 +1,4 @@
-"""``selfprop accuracy``: the accuracy-cost study of the time step (workflows/accuracy.py)."""
+"""``selfprop accuracy``: the accuracy-cost study of the time step (workflows/studies/accuracy.py)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Any
 def _cmd_accuracy(args: argparse.Namespace) -> int:
     from selfprop.cli import _writable_dir
     from selfprop.errors import SceneError
-    from selfprop.workflows.accuracy import FULL, QUICK, rule_text, run_study
+    from selfprop.workflows.studies.accuracy import FULL, QUICK, rule_text, run_study
 
     if args.jobs < 1:
         raise SceneError("--jobs", args.jobs, "must be >= 1", "give the number of runs at a time, e.g. --jobs 2")

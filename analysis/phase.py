@@ -24,7 +24,7 @@ import pandas as pd
 
 from selfprop.analysis.steady import ORDER_THRESHOLD, clear_side
 from selfprop.analysis.verdict import exclusion_note
-from selfprop.ensemble import aggregate
+from selfprop.workflows.ensemble import aggregate
 
 #: The phase rule of analysis/steady.py: vortex when |<order>| exceeds the threshold by
 #: Z standard errors, disordered when it stays below by as much (one rule, one place).
@@ -107,7 +107,7 @@ class Transition:
     bound: str = ""  # when not found: "above" (gamma_c > gamma_c field) or "below" (<)
     gamma_c_first: float = math.nan  # where |<order>| first crosses the threshold along the leg
     n_excluded: int = 0  # steps of the leg left out as not steady
-    excluded: str = ""  # how many and why (workflows/phase.py docstring)
+    excluded: str = ""  # how many and why (analysis/phase.py docstring)
     steady_only: bool = True
     seed: int | None = None  # the chain's disks.seed where the sweep has a seed grid axis
 
@@ -325,7 +325,7 @@ def ensemble_transition(chains: list[Transition]) -> EnsembleTransition:
         raise ValueError(f"transitions of different (L, C, a, Y, direction) in one ensemble: {key}")
     found = [t for t in chains if t.found]
     n, nf = len(chains), len(found)
-    # the one aggregation over seeds (selfprop/ensemble.py), over the chains that found one
+    # the one aggregation over seeds (workflows/ensemble.py), over the chains that found one
     stats = aggregate([{"gamma_c": t.gamma_c, "gamma_c_err": t.gamma_c_err} for t in found], ("gamma_c",)) \
         ["gamma_c"] if nf else {"mean": math.nan, "seed_err": math.nan, "within_err": math.nan, "ratio": math.nan}
     mean, seed_err, fit = stats["mean"], stats["seed_err"], stats["within_err"]
@@ -378,7 +378,7 @@ def seed_means(table: pd.DataFrame, quantities: Sequence[str] = SEED_MEAN_QUANTI
     """One row per (grid point without the seed, direction, gamma): each quantity's mean over
     the seeds that ran that step, with ``<q>_err`` the across-seed standard error where two
     or more did (``<q>_within_err`` the mean within-run error beside it, ``<q>_spread`` the
-    seeds' standard deviation and ``<q>_ratio`` spread / within, as selfprop.ensemble's
+    seeds' standard deviation and ``<q>_ratio`` spread / within, as selfprop.workflows.ensemble's
     aggregate gives them; with one seed ``<q>_err`` stays the within-run error). The
     within-run error of the gas energy at the reproduction's windows is about half the seed
     scatter (docs/measurement.md), so this is the error a reproduction quotes for E.

@@ -1,7 +1,7 @@
 """``selfprop reproduce``: the six experiments of docs/model.md, their plan and analysis.
 
 The figures are drawn by analysis/study_figures.py (beside the per-run figures of
-analysis/figures.py), report.md written by workflows/report.py.
+analysis/figures.py), report.md written by workflows/studies/report.py.
 
 All runs share one protocol per gamma step (t_equil = 10 transient, then t_measure of
 measurement), so that the quick and the full reproduction measure the same quantity
@@ -35,20 +35,7 @@ import numpy as np
 import pandas as pd
 
 from selfprop.analysis.figures import FORMATS
-from selfprop.analysis.study_figures import (
-    fig1_energy,
-    fig2_state,
-    fig3_moment,
-    fig6_phase,
-    fig7_exponents,
-    fig_snapshot,
-    step_dir,
-)
-from selfprop.deck import provenance
-from selfprop.files import write_json
-from selfprop.mapping import to_lammps
-from selfprop.scene import DEFAULT_DT_FRACTION
-from selfprop.workflows.phase import (
+from selfprop.analysis.phase import (
     STATE_EQUATION_ERR_FLOOR,
     VORTEX_THRESHOLD,
     add_phases,
@@ -64,8 +51,21 @@ from selfprop.workflows.phase import (
     state_equation_residuals,
     transitions,
 )
+from selfprop.analysis.study_figures import (
+    fig1_energy,
+    fig2_state,
+    fig3_moment,
+    fig6_phase,
+    fig7_exponents,
+    fig_snapshot,
+    step_dir,
+)
+from selfprop.deck import provenance
+from selfprop.files import write_json
+from selfprop.mapping import to_lammps
+from selfprop.scene import DEFAULT_DT_FRACTION
 from selfprop.workflows.refine import run_refined
-from selfprop.workflows.report import report_markdown, trends
+from selfprop.workflows.studies.report import report_markdown, trends
 from selfprop.workflows.sweep import (
     Chain,
     ChainResult,

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from selfprop.workflows.phase import P_MISFIT, bound_text, gamma_c_error, grid_of, grid_value
+from selfprop.analysis.phase import P_MISFIT, bound_text, gamma_c_error, grid_of, grid_value
 
 #: a difference counts as established when it exceeds this many combined standard errors
 Z_TREND = 2.0

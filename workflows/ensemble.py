@@ -15,7 +15,7 @@ S+K-1 (S the scene's ``disks.seed``) each in its own run directory ``DIR/seed-S`
 (selfprop.rundir: reused when finished, refused when foreign) and writes
 ``DIR/ensemble.json``. DIR itself holds nothing else: other files there are refused
 unless ``force``, and kept with it. Sweeps with a ``disks.seed`` grid axis are
-aggregated per transition by selfprop.workflows.phase.ensemble_transitions.
+aggregated per transition by selfprop.analysis.phase.ensemble_transitions.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """How long a gamma step must wait: gamma_c up and down and the hysteresis width against
-the step duration (issue 14 item 3). ``python -m selfprop.workflows.waiting -o DIR``.
+the step duration (issue 14 item 3). ``python -m selfprop.workflows.studies.waiting -o DIR``.
 
 The plan (:func:`make_plan`): at the reproduction's hysteresis point, L = 15, C = 0.45,
-a = 1, Y = 1e5 (workflows/reproduce.py ``base_scene``), one sweep per step duration
+a = 1, Y = 1e5 (workflows/studies/reproduce.py ``base_scene``), one sweep per step duration
 t_step in :data:`DURATIONS` = 10, 30, 100, 300 time units, each step t_equil = t_step / 3
 of transient and t_measure = 2 t_step / 3 of measurement (the reproduction's own step,
 10 + 20, is t_step = 30). Each sweep is three chains, ``disks.seed`` = 1, 2, 3 (a grid
@@ -12,7 +12,7 @@ the transition to move with the wait), each step continuing from the one before,
 leg refined near its crossing to 0.5 and then 0.25 (:data:`REFINE`, workflows/refine.py).
 
 :func:`analyse` gives, per duration, gamma_c of each leg over the seeds
-(workflows/phase.py ``ensemble_transitions``, fitted over every window, with the count of
+(analysis/phase.py ``ensemble_transitions``, fitted over every window, with the count of
 those not steady: :func:`duration_record` says why) and the width gamma_c,up - gamma_c,down
 (:func:`hysteresis_width`: from each seed's own pair of legs, then over the seeds), with
 the verdict of the steps' windows and what the reproduction would cost at each duration
@@ -35,15 +35,15 @@ from typing import Any
 
 import pandas as pd
 
+from selfprop.analysis.phase import Transition, add_phases, ensemble_transitions, transitions
 from selfprop.analysis.study_figures import _grid, _save, _style, styled
-from selfprop.ensemble import aggregate
 from selfprop.errors import SceneError
 from selfprop.files import write_json
 from selfprop.mapping import to_lammps
 from selfprop.scene import scene_from_dict
-from selfprop.workflows.phase import Transition, add_phases, ensemble_transitions, transitions
+from selfprop.workflows.ensemble import aggregate
 from selfprop.workflows.refine import run_refined
-from selfprop.workflows.reproduce import base_scene, refined_steps_max
+from selfprop.workflows.studies.reproduce import base_scene, refined_steps_max
 from selfprop.workflows.sweep import SweepSpec, build_chains, collect
 
 #: step durations t_step (time units); t_equil is EQUIL_FRACTION of each, the rest measured
@@ -211,8 +211,8 @@ def protocol_cost(t_step: float, rate: float) -> dict[str, Any]:
     """What the quick and the full reproduction would cost with every gamma sweep at this
     step duration (``reproduce.estimate_cost``: disk-steps counted, the refinement at its
     most), and the LAMMPS seconds at ``rate`` disk-steps per second and core."""
-    from selfprop.workflows.reproduce import estimate_cost
-    from selfprop.workflows.reproduce import make_plan as reproduction_plan
+    from selfprop.workflows.studies.reproduce import estimate_cost
+    from selfprop.workflows.studies.reproduce import make_plan as reproduction_plan
 
     t_equil = round(t_step * EQUIL_FRACTION, 9)
     out: dict[str, Any] = {"t_step": t_step, "rate_disk_steps_per_s": rate}
@@ -362,7 +362,7 @@ def _durations(text: str) -> list[float]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m selfprop.workflows.waiting", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m selfprop.workflows.studies.waiting", description=__doc__.split("\n")[0])
     p.add_argument("-o", "--output", default="waiting", help="output directory (default ./waiting)")
     p.add_argument("--durations", default=",".join(f"{t:g}" for t in DURATIONS),
                    help="step durations t_step, comma-separated (default %(default)s)")

@@ -12,10 +12,10 @@ SECTION (default: all, in this order):
 * ``density`` (4): the density drive (C* off, 1.2, 0.9, 0.7) at gamma = 11, and C* off / 0.7
   at gamma = 2, 4, 7;
 * ``drives`` (3.1, 3.2, 4.1): gamma_c up and down against D_r, at other packing fractions,
-  and with the density drive (continuation sweeps, workflows/explore_drives.py);
+  and with the density drive (continuation sweeps, workflows/studies/explore_drives.py);
 * ``density-every`` (5.1): the density drive's observables against its update period
-  (workflows/explore_density_every.py);
-* ``two-vortices`` (6): two counter-rotating vortices in rectangles (workflows/explore_rectangle.py).
+  (workflows/studies/explore_density_every.py);
+* ``two-vortices`` (6): two counter-rotating vortices in rectangles (workflows/studies/explore_rectangle.py).
 
 The first looks (sections 1-4) measure each run over t = 10-70 (``FIRST_LOOK_RUN``), long
 enough that the verdict (analysis/verdict.py) finds the vortex's windows steady; each row
@@ -41,8 +41,8 @@ import pandas as pd
 from selfprop.files import write_json, write_text
 from selfprop.scene import Scene, resolve_dt, scene_from_dict, set_dotted
 from selfprop.workflows.batch import Job, run_scenes
-from selfprop.workflows.explore_density_every import COMMON_SCENE
-from selfprop.workflows.explore_rectangle import seed_mean
+from selfprop.workflows.studies.explore_density_every import COMMON_SCENE
+from selfprop.workflows.studies.explore_rectangle import seed_mean
 
 Progress = Callable[[str], None] | None
 
@@ -279,7 +279,7 @@ def sweep_spec(which: str) -> Any:
 
 
 def drives(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-    from selfprop.workflows.explore_drives import write_drives
+    from selfprop.workflows.studies.explore_drives import write_drives
     from selfprop.workflows.sweep import run_sweep
 
     tables = {}
@@ -308,7 +308,7 @@ def drives(out: Path, workers: int | None, force: bool, progress: Progress) -> d
 
 # -------------------------------------------------------------- sections 5.1, 6
 def density_every(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-    from selfprop.workflows import explore_density_every as ede
+    from selfprop.workflows.studies import explore_density_every as ede
 
     rows = ede.run_all(out, [1, 50, 100, 200], range(1, 9), force=force, workers=workers, progress=progress)
     records = ede.table(rows)
@@ -316,7 +316,7 @@ def density_every(out: Path, workers: int | None, force: bool, progress: Progres
 
 
 def two_vortices(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-    from selfprop.workflows.explore_rectangle import run_exploration
+    from selfprop.workflows.studies.explore_rectangle import run_exploration
 
     result = run_exploration(out, progress=progress, force=force, workers=workers)
     # run_exploration writes results.json and results.md itself

@@ -10,7 +10,7 @@ from typing import Any
 def _cmd_explore(args: argparse.Namespace) -> int:
     from selfprop.api import explore
     from selfprop.cli import _writable_dir
-    from selfprop.workflows.explore import SECTIONS
+    from selfprop.workflows.studies.explore import SECTIONS
 
     out = _writable_dir(args.output)  # proves it writable without making it
     record = explore(out, args.sections or None, workers=args.workers, force=args.force)
@@ -21,7 +21,7 @@ def _cmd_explore(args: argparse.Namespace) -> int:
 
 
 def register(sub: Any) -> None:
-    from selfprop.workflows.explore import SECTIONS
+    from selfprop.workflows.studies.explore import SECTIONS
 
     e = sub.add_parser("explore", help="the explorations beyond the study (docs/explorations.md)",
                        description="Run the explorations of docs/explorations.md: " + ", ".join(SECTIONS)

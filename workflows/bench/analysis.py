@@ -1,6 +1,6 @@
 """What the dump path of ``selfprop analyze`` costs, next to the simulation that wrote the dump.
 
-``python -m selfprop.analysis.benchmark`` runs, for N = 400 and N = 20 000 disks
+``python -m selfprop.workflows.bench.analysis`` runs, for N = 400 and N = 20 000 disks
 (C = 0.45, the study's gas), a short selfprop simulation that dumps frames, and prints:
 
 * frames/s of the scan, of each reader engine (columnar, MDAnalysis) and of the full
@@ -167,7 +167,7 @@ def report(m: Measurement) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m selfprop.analysis.benchmark", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m selfprop.workflows.bench.analysis", description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), help="numbers of disks (default 400 20000)")
     ap.add_argument("--frames", type=int, default=20, help="frames in each benchmark dump (default 20)")
     ap.add_argument("--repeat", type=int, default=3, help="passes per timing; the best is kept (default 3)")

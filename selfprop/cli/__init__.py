@@ -155,8 +155,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _run_seeds(args: argparse.Namespace) -> int:
     """``selfprop run SCENE --seeds K -o DIR``: K seeds, each in DIR/seed-S, and DIR/ensemble.json."""
-    from selfprop.ensemble import ENSEMBLE_JSON, parse_seed_count, run_ensemble, seed_scenes, table_lines
     from selfprop.run import output_bytes
+    from selfprop.workflows.ensemble import ENSEMBLE_JSON, parse_seed_count, run_ensemble, seed_scenes, table_lines
 
     k = parse_seed_count(args.seeds)
     if args.resume is not None:
@@ -377,12 +377,12 @@ def _extensions() -> list[Callable[[Any], None]]:
     """Subcommands that live in the analysis and workflows parts of the package."""
     regs: list[Callable[[Any], None]] = []
     for mod in (
-        "selfprop.analysis.cli",
-        "selfprop.workflows.sweep_cli",
-        "selfprop.workflows.accuracy_cli",
-        "selfprop.workflows.bench_cli",
-        "selfprop.workflows.explore_cli",
-        "selfprop.analysis.movie_cli",
+        "selfprop.cli.analyze",
+        "selfprop.cli.sweep",
+        "selfprop.cli.accuracy",
+        "selfprop.cli.bench",
+        "selfprop.cli.explore",
+        "selfprop.cli.movie",
     ):
         try:
             module = __import__(mod, fromlist=["register"])
