@@ -10,10 +10,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from selfprop.analysis.balance import energy_balance
 from selfprop.analysis.stats import Estimate, mean_with_error
 from selfprop.analysis.steady import NOT_APPLICABLE, classify_phase, measurement_start, phase_rule_exclusions
 from selfprop.analysis.verdict import judge_table
-from selfprop.guards import energy_balance
 from selfprop.rundir import finite_or_null
 from selfprop.scene import Scene
 
@@ -46,7 +46,7 @@ def window_averages(window: pd.DataFrame) -> dict[str, Any]:
     phase (of a steady window; 'undetermined' otherwise) and the energy balance: what ``selfprop run``, sweep steps and
     ``selfprop analyze`` report under the same names. ``balance_residual`` is
     (injected - dissipated - (E_end - E_start)) / throughput over the window
-    (selfprop.guards.Balance), NaN where the window cannot give it."""
+    (selfprop.analysis.balance.Balance), NaN where the window cannot give it."""
     out: dict[str, Any] = {}
     order: Estimate | None = None
     for name, col in OBSERVABLES.items():
@@ -75,7 +75,7 @@ def summarize(df: pd.DataFrame, scene: Scene) -> dict[str, Any]:
     """The summary of a run's thermo table, for ``selfprop run``, sweep steps and resumed runs.
 
     ``balance_residual`` is the energy balance over the measuring window,
-    (injected - dissipated - (E_end - E_start)) / throughput (selfprop.guards.Balance):
+    (injected - dissipated - (E_end - E_start)) / throughput (selfprop.analysis.balance.Balance):
     0 for an exact integration of a steady state. The phase follows analysis/steady.py.
     Quantities a run cannot define (an error from one sample) are null, with the reason
     in ``null_reasons``: summary.json is strict JSON."""

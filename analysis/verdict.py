@@ -39,9 +39,9 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
 
+from selfprop.analysis.balance import balance_of
 from selfprop.analysis.stats import mean_with_error
 from selfprop.analysis.steady import Z
-from selfprop.guards import balance_of
 
 #: first vs last third: the difference of their means, in standard errors, that counts as drift
 DRIFT_Z = 4.0
@@ -111,7 +111,7 @@ def sampling_warning(name: str, x: np.ndarray) -> str | None:
 
 
 def balance_warning(time: np.ndarray, E: np.ndarray, p_in: np.ndarray, p_diss: np.ndarray) -> str | None:
-    """The balance test (module docstring), on the integrals of selfprop.guards.balance_of
+    """The balance test (module docstring), on the integrals of selfprop.analysis.balance.balance_of
     (the one bookkeeping ``balance_residual`` reports too), with the quadrature noise from
     the scatter of the per-interval residuals."""
     dt = np.diff(time)

@@ -18,11 +18,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from selfprop.analysis.balance import energy_balance
 from selfprop.analysis.stats import mean_with_error
 from selfprop.deck import write_deck
 from selfprop.engine import parse_log, run_inprocess, run_lmp
 from selfprop.errors import RunError, SceneError
-from selfprop.guards import GuardTripped, energy_balance, preflight, tripped
+from selfprop.guards import GuardTripped, preflight, tripped
 from selfprop.run import run_scene
 from selfprop.scene import Scene, scene_from_dict
 

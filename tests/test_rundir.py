@@ -219,7 +219,7 @@ def test_summary_of_a_periodic_box_has_no_phase(tmp_path: Path) -> None:
 
 
 def test_summary_has_the_phase_and_the_documented_balance(tmp_path: Path) -> None:
-    from selfprop.guards import energy_balance
+    from selfprop.analysis.balance import energy_balance
     from selfprop.run import run_scene, steady_state
 
     s = load_scene(write_scene(tmp_path / "a.toml"))

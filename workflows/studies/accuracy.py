@@ -56,13 +56,13 @@ import numpy as np
 import pandas as pd
 
 from selfprop import mapping
+from selfprop.analysis.balance import energy_balance
 from selfprop.analysis.stats import Estimate
 from selfprop.analysis.steady import classify_phase
 from selfprop.analysis.verdict import exclusion_note, judge_table
 from selfprop.deck import LOG_NAME, render_deck, write_deck
 from selfprop.engine import open_lammps
 from selfprop.errors import RunError
-from selfprop.guards import energy_balance
 from selfprop.run import run_in, run_scene
 from selfprop.rundir import DECK_NAME, RunDir, identity, physics_of, scene_identity
 from selfprop.scene import Scene, scene_from_dict, tc_undamped
