@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from selfprop.analysis.seeds import aggregate
 from selfprop.analysis.steady import ORDER_THRESHOLD, clear_side
 from selfprop.analysis.verdict import exclusion_note
-from selfprop.workflows.ensemble import aggregate
 
 #: The phase rule of analysis/steady.py: vortex when |<order>| exceeds the threshold by
 #: Z standard errors, disordered when it stays below by as much (one rule, one place).

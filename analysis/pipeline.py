@@ -44,7 +44,7 @@ from selfprop.analysis.steady import NOT_APPLICABLE, measurement_start, phase_ru
 from selfprop.analysis.summary import window_averages
 from selfprop.analysis.vortices import find_vortices
 from selfprop.files import write_frame
-from selfprop.rundir import THERMO_TABLES
+from selfprop.layout import THERMO_TABLES
 
 DUMP_PATTERNS = ("*.lammpstrj", "dump.*", "*.dump", *(f"*.lammpstrj.{z}" for z in ("gz", "bz2", "xz")))
 #: how much of a file is read to tell what it is

@@ -1,10 +1,21 @@
 """The summary of a run: the measuring window of its time series and the averages over
 it, one schema for ``selfprop run``, resumed runs, sweep steps and (its averages)
-``selfprop analyze``."""
+``selfprop analyze``.
+
+A summary is derived from a finished run's files (thermo.parquet, scene.json, run.json)
+and written beside them as summary.json, with two identities: the run's (``identity``,
+the physics) and the analysis's own (``analysis``, :func:`analysis_hash`: the sources of
+this module and of everything it imports). A summary whose analysis identity is not the
+current one is recomputed from the run's files (:func:`current_summary`), without
+LAMMPS: a changed analysis rule re-analyses, and nothing else does.
+"""
 
 from __future__ import annotations
 
+import json
+import logging
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -14,8 +25,17 @@ from selfprop.analysis.balance import energy_balance
 from selfprop.analysis.stats import Estimate, mean_with_error
 from selfprop.analysis.steady import NOT_APPLICABLE, classify_phase, measurement_start, phase_rule_exclusions
 from selfprop.analysis.verdict import judge_table
-from selfprop.rundir import finite_or_null
+from selfprop.files import finite_or_null, write_json
+from selfprop.layout import SUMMARY, THERMO_TABLES
+from selfprop.provenance import source_hash
 from selfprop.scene import Scene
+
+log = logging.getLogger(__name__)
+
+#: the summary's code identity is the import closure of this module
+ANALYSIS_MODULES = (__name__,)
+#: what a run's record (run.json) passes on to its summary as it is
+RECORD_FIELDS = ("wall_time_s", "np", "resumed", "t_offset")
 
 #: quantities averaged over the steady state, and the thermo column each comes from
 OBSERVABLES = {
@@ -106,3 +126,51 @@ def summarize(df: pd.DataFrame, scene: Scene) -> dict[str, Any]:
     few = f"the measuring window holds {n} thermo row{'s' if n != 1 else ''}, too few for it"
     return finite_or_null(out, {"balance_residual": f"{few}, or no injected or dissipated energy",
                                 "*": few})
+
+
+def analysis_hash() -> str:
+    """The analysis's identity: the sources of this module and of everything it imports."""
+    return source_hash(ANALYSIS_MODULES)
+
+
+def summary_of_run(df: pd.DataFrame, scene: Scene, record: dict[str, Any]) -> dict[str, Any]:
+    """The summary of a finished run, from its thermo table, its scene and its record
+    (run.json): :func:`summarize` over the rows (their clock shifted to start at 0 when the
+    run continued another, ``t_offset``), the record's fields, and both identities."""
+    t_offset = record.get("t_offset")
+    rows = df.assign(time=df["time"] - t_offset) if t_offset is not None else df
+    out = summarize(rows, scene)
+    out.update({k: record[k] for k in RECORD_FIELDS if k in record})
+    out.update(record.get("extra") or {})
+    out["identity"] = record.get("identity")
+    out["analysis"] = analysis_hash()
+    return out
+
+
+def load_summary(directory: str | Path) -> dict[str, Any] | None:
+    """summary.json of a run directory as written (None when missing or unreadable)."""
+    try:
+        data = json.loads((Path(directory) / SUMMARY).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def write_summary(directory: str | Path, summary: dict[str, Any]) -> None:
+    write_json(Path(directory) / SUMMARY, summary)
+
+
+def current_summary(directory: str | Path, scene: Scene, record: dict[str, Any]) -> tuple[dict[str, Any], bool]:
+    """The summary of the finished run in ``directory`` (``record``: its run.json) under
+    the current analysis, and whether it had to be derived now: a summary of another run
+    or of another analysis, or none (a run killed after its record), is recomputed from
+    thermo.parquet and written."""
+    d = Path(directory)
+    summary = load_summary(d)
+    if summary is not None and summary.get("identity") == record.get("identity") \
+            and summary.get("analysis") == analysis_hash():
+        return summary, False
+    summary = summary_of_run(pd.read_parquet(d / THERMO_TABLES[0]), scene, record)
+    write_summary(d, summary)
+    log.debug("%s: summary derived from its files (analysis %s)", d, summary["analysis"])
+    return summary, True

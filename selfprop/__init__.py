@@ -11,19 +11,19 @@ The API (docs/api.md)::
 Kept free of imports: ``selfprop.fix_selfprop`` is imported by ``lammps`` itself
 (through the ``lammps.plugins`` entry point) while ``lammps`` is being imported, and
 ``import selfprop`` must stay cheap (no pandas, matplotlib, LAMMPS or MDAnalysis): the
-names of the API are looked up on first use (module ``__getattr__``). ``selfprop.run``
-is the module selfprop/run.py, made callable: calling it is :func:`selfprop.api.run`.
+names of the API are looked up on first use (module ``__getattr__``): this file is the
+roof's, and no floor below imports it.
 """
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING as _TYPE_CHECKING
 
-__version__ = "0.1.0"
+from selfprop.version import __version__
 
 #: the API's names and the module each comes from
 _EXPORTS = {
     "Scene": "selfprop.scene",
     "load_scene": "selfprop.scene",
-    "run": "selfprop.run",
+    "run": "selfprop.api",
     "RunResult": "selfprop.api",
     "sweep": "selfprop.api",
     "analyze": "selfprop.api",
@@ -35,24 +35,22 @@ _EXPORTS = {
 __all__ = ["RunError", "RunResult", "Scene", "SceneError", "__version__", "analyze", "explore", "load_scene",
            "reproduce", "run", "sweep"]
 
-if TYPE_CHECKING:
+if _TYPE_CHECKING:
     from selfprop.api import RunResult, analyze, explore, reproduce, run, sweep
     from selfprop.errors import RunError, SceneError
     from selfprop.scene import Scene, load_scene
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'selfprop' has no attribute {name!r}")
     import importlib
 
-    mod = importlib.import_module(module)
-    # importing selfprop.run binds it here as the (callable) module itself
-    value = mod if module == f"selfprop.{name}" else getattr(mod, name)
+    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 
 
 def __dir__() -> list[str]:
-    return sorted({*globals(), *_EXPORTS})
+    return sorted(__all__)

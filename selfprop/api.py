@@ -35,7 +35,7 @@ class RunResult:
         """One row per thermo step (thermo.parquet)."""
         import pandas as pd
 
-        from selfprop.rundir import THERMO_TABLES
+        from selfprop.layout import THERMO_TABLES
 
         return pd.read_parquet(self.directory / THERMO_TABLES[0])
 
@@ -51,20 +51,21 @@ class RunResult:
 
     @classmethod
     def load(cls, directory: str | Path) -> RunResult:
-        """The result of the finished run in ``directory``."""
-        from selfprop.rundir import load_summary
+        """The result of the finished run in ``directory`` (its summary re-derived from its
+        files where the analysis changed since)."""
+        from selfprop.workflows.runs import load_run_summary
 
         d = Path(directory)
-        summary = load_summary(d)
+        summary = load_run_summary(d)
         if summary is None:
-            raise SceneError("directory", str(d), "holds no finished run (no summary.json)",
+            raise SceneError("directory", str(d), "holds no finished run (no run.json)",
                              "give the directory of a finished selfprop run, or run it first")
         return cls(d, summary)
 
 
 def _scene(scene: Scene | str | Path) -> Scene:
     if isinstance(scene, str | Path):
-        from selfprop.cli import load_scene_file
+        from selfprop.rundir import load_scene_file
 
         return load_scene_file(str(scene))
     return scene
@@ -76,7 +77,7 @@ def run(scene: Scene | str | Path, directory: str | Path, *, np_ranks: int = 1, 
     as ``selfprop run`` does: a directory holding this scene's finished run is reused, one
     holding anything else is refused unless ``force``. ``progress``: the progress line on
     stderr (plain lines when stderr is no terminal)."""
-    from selfprop.run import run_scene
+    from selfprop.workflows.runs import run_scene
 
     summary = run_scene(_scene(scene), directory, np_ranks=np_ranks, force=force, progress=progress,
                         template_dirs=[Path(t) for t in templates] if templates else None)

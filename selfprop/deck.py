@@ -16,25 +16,18 @@ from typing import Any
 
 import jinja2
 
-from selfprop import __version__
+import selfprop.templates
 from selfprop.engine import CALLBACK_MARK, RESUME_MARK
 from selfprop.errors import SceneError
 from selfprop.files import write_json, write_text
-from selfprop.initial import make_state, write_data_file
+from selfprop.fix_selfprop import plugin_path
+from selfprop.initial import State, make_state, write_data_file
+from selfprop.layout import DATA_NAME, DECK_NAME, DUMP_NAME, LOG_NAME, SCENE_JSON
 from selfprop.mapping import LammpsParams, to_lammps
-from selfprop.rundir import (
-    DATA_NAME,
-    DECK_NAME,
-    DUMP_NAME,
-    LOG_NAME,
-    SCENE_JSON,
-    full_provenance,
-    reproduce_command,
-    scene_identity,
-)
-from selfprop.rundir import dist_version as dist_version  # re-exported for older callers
-from selfprop.rundir import provenance as provenance
+from selfprop.provenance import full_provenance, reproduce_command, scene_identity
+from selfprop.resources import neighbor_skin
 from selfprop.scene import Scene, plain_text
+from selfprop.version import __version__
 
 TEMPLATE = "deck.lmp.j2"
 
@@ -61,8 +54,6 @@ def environment(template_dirs: list[Path] | None = None) -> jinja2.Environment:
 
 @functools.cache
 def _environment(template_dirs: tuple[str, ...]) -> jinja2.Environment:
-    import selfprop.templates
-
     packaged = jinja2.FileSystemLoader(str(Path(selfprop.templates.__file__).parent))
     loaders: list[jinja2.BaseLoader] = [
         jinja2.FileSystemLoader(list(template_dirs)),
@@ -80,11 +71,6 @@ def _environment(template_dirs: tuple[str, ...]) -> jinja2.Environment:
     env.filters["g"] = _g
     env.filters["plain"] = plain_text
     return env
-
-
-def neighbor_skin(scene: Scene) -> float:
-    """Skin of the neighbour list: 0.3 disk diameters (see docs/benchmarks.md)."""
-    return 0.3 * 2.0 * scene.disks.R
 
 
 def render_deck(
@@ -163,8 +149,6 @@ class Deck:
 def portable_plugin() -> Path:
     """The plugin's absolute path, checked for a ``plugin load`` line: a LAMMPS of the same
     version outside this environment (no ``lammps.plugins`` entry point) loads it from there."""
-    from selfprop.fix_selfprop import plugin_path
-
     try:
         path = plugin_path()
     except FileNotFoundError as exc:
@@ -191,10 +175,11 @@ def checked_render(scene: Scene, params: LammpsParams, template_dirs: list[Path]
 def write_deck(
     scene: Scene, directory: str | Path, *, template_dirs: list[Path] | None = None, command: str | None = None,
     plugin: Path | None = None, ident: str | None = None, restart_in: str | None = None,
-    final_restart: str | None = None, extra: dict[str, Any] | None = None,
+    final_restart: str | None = None, extra: dict[str, Any] | None = None, state: State | None = None,
 ) -> Deck:
     """Write DIR/in.lmp, DIR/data.lmp (unless the deck starts from ``restart_in``) and
     DIR/scene.json (the scene, the derived numbers and the provenance); return the Deck.
+    ``state``: the initial state, when the caller has made it already (selfprop.guards.preflight).
     Checks nothing about what the directory holds: that is :class:`selfprop.rundir.RunDir`'s."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
@@ -205,7 +190,8 @@ def write_deck(
     text = checked_render(scene, params, template_dirs, restart_file=restart_in, final_restart=final_restart,
                           plugin=plugin)
     if restart_in is None:
-        write_data_file(d / DATA_NAME, make_state(scene), params, f"selfprop scene {scene.name}")
+        made = state if state is not None else make_state(scene)
+        write_data_file(d / DATA_NAME, made, params, f"selfprop scene {scene.name}")
     write_text(d / DECK_NAME, text)
     info = {
         "scene": scene.to_dict(),

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from selfprop.errors import RunError
-from selfprop.rundir import LOG_NAME
+from selfprop.layout import LOG_NAME
 
 #: thermo keywords of the deck (templates/deck.lmp.j2) and the names of their columns
 THERMO_COLUMNS = {

@@ -31,8 +31,10 @@ from typing import Any
 
 import numpy as np
 
+from selfprop.engine import parse_log
 from selfprop.errors import RunError, SceneError
-from selfprop.rundir import DUMP_NAME, FAILED, LOG_NAME, THERMO_TABLES
+from selfprop.initial import State, make_state
+from selfprop.layout import DUMP_NAME, FAILED, LOG_NAME, THERMO_TABLES
 from selfprop.scene import Scene
 
 #: fix IDs of the deck's guards and the cause each one names
@@ -85,8 +87,6 @@ def _kept_outputs(run_dir: Path | None) -> str:
 def _last_thermo_step(run_dir: Path | None) -> int | None:
     if run_dir is None:
         return None
-    from selfprop.engine import parse_log
-
     try:
         df = parse_log(Path(run_dir) / LOG_NAME)
     except RunError:
@@ -194,19 +194,18 @@ def raise_if_tripped(error: BaseException, run_dir: str | Path | None = None) ->
         raise g from error
 
 
-def preflight(scene: Scene) -> None:
+def preflight(scene: Scene) -> State:
     """The check beyond scene.validate that needs the initial state: the overlap a
-    head-on collision at the initial speed would reach.
+    head-on collision at the initial speed would reach. Returns the state, which the
+    deck then writes (making it twice cost a second RSA per run).
 
     A head-on collision at relative speed w reaches the overlap w/sqrt(2Y) (pairs) or
     w/sqrt(Y) (walls) when undamped; with the fastest initial disk at speed v0 the worst
     case is the larger of 2 v0/sqrt(2Y) and v0/sqrt(Y), i.e. v0/sqrt(Y)*sqrt(2).
     """
-    from selfprop.initial import make_state
-
     state = make_state(scene)
     if len(state.velocities) == 0:
-        return
+        return state
     v0 = float(np.max(np.linalg.norm(state.velocities, axis=1)))
     if not math.isfinite(v0):
         raise SceneError("disks.velocities", "...", "contain a non-finite value", "give finite velocities")
@@ -220,3 +219,4 @@ def preflight(scene: Scene) -> None:
             f"above run.overlap_limit = {limit:g} R",
             f"raise Y to at least {y_needed:.3g} or lower the initial speed",
         )
+    return state

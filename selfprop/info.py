@@ -4,16 +4,16 @@ from __future__ import annotations
 
 from typing import Any
 
+from selfprop.engine import open_lammps
+from selfprop.fix_selfprop import plugin_path
+from selfprop.provenance import dist_version
+from selfprop.version import __version__
+
 #: LAMMPS packages the decks rely on
 NEEDED_PACKAGES = ("GRANULAR", "BROWNIAN", "PLUGIN")
 
 
 def info() -> dict[str, Any]:
-    from selfprop import __version__
-    from selfprop.engine import open_lammps
-    from selfprop.fix_selfprop import plugin_path
-    from selfprop.rundir import dist_version
-
     lmp = open_lammps()
     try:
         installed = set(lmp.installed_packages)

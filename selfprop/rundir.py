@@ -1,12 +1,12 @@
 """The run directory: the one owner of what a run's directory holds, for ``selfprop run``,
 ``run --resume``, ``deck``, sweep steps and the accuracy study.
 
-A run directory holds one run. Its *identity* (:func:`identity`) is the hash of what
-decides the numbers it holds: the validated scene without its ``name`` (a label), the
-contents of the user templates, and the hash of every source file of the package
-(:func:`code_hash`: Python sources, templates and plugin sources, found by walking the
-package, not listed by hand), so that a change of the mapping, the deck or the
-steady-state rule makes every cached summary stale.
+A run directory holds one run. Its *identity* (selfprop.provenance :func:`identity`) is
+the hash of its physics: the validated scene without its ``name``, the contents of the
+user templates, and the sources of the code that writes its inputs and reads LAMMPS's
+output (the core's deck and engine, the packaged templates, the plugin). The analysis
+of the run (``summary.json``) is not part of it: it is derived from the run's files
+and re-derived when the analysis changes (selfprop.analysis.summary).
 
 Before anything is written, :meth:`RunDir.check` sorts the directory:
 
@@ -23,56 +23,39 @@ Before anything is written, :meth:`RunDir.check` sorts the directory:
 While a run writes, it holds an exclusive ``flock`` on the lock file ``.selfprop.lock``,
 opened for writing (NFS emulates flock by a POSIX lock, which needs a writable file);
 the descriptor is passed to LAMMPS, so an orphaned LAMMPS keeps the directory locked.
-``summary.json`` is written last: its presence with the identity is the "done"
-postcondition; a run LAMMPS stopped leaves ``FAILED``.
+``run.json`` is written last: its presence with the identity is the "done"
+postcondition of the LAMMPS run; a run LAMMPS stopped leaves ``FAILED``.
 """
 
 from __future__ import annotations
 
 import fcntl
-import functools
-import hashlib
 import json
-import math
 import os
-import platform
-import shlex
-import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from selfprop import __version__
-from selfprop.errors import RunError, SceneError
-from selfprop.files import write_frame, write_json, write_text
-from selfprop.scene import Scene
-
-DECK_NAME = "in.lmp"
-DATA_NAME = "data.lmp"
-SCENE_JSON = "scene.json"
-DUMP_NAME = "dump.lammpstrj"
-LOG_NAME = "log.lammps"
-SUMMARY = "summary.json"
-FAILED = "FAILED"
-THERMO_TABLES = ("thermo.parquet", "thermo.csv")
-#: the files of the deck's ``restart K restart.a restart.b`` line (templates/deck.lmp.j2)
-RESTART_FILES = ("restart.a", "restart.b")
-#: the restart file a sweep step ends with (its successor starts from it)
-FINAL_RESTART = "restart.end"
-RESUME_DECK = "in.resume.lmp"
-LOCK_NAME = ".selfprop.lock"
-#: what a run writes besides its inputs (removed before a new run: left over, these would
-#: be taken for the new run's, and a stale restart file would even be resumed from)
-RUN_OUTPUTS = (SUMMARY, FAILED, *THERMO_TABLES, *RESTART_FILES, FINAL_RESTART, DUMP_NAME, LOG_NAME, RESUME_DECK)
-INPUTS = (DECK_NAME, DATA_NAME, SCENE_JSON)
-#: every name selfprop writes into a run directory (and their temporary names)
-SELFPROP_FILES = frozenset((*INPUTS, *RUN_OUTPUTS, LOCK_NAME))
+from selfprop.errors import RunError, SceneError, read_input
+from selfprop.files import check_path, write_frame, write_json, write_text
+from selfprop.layout import (
+    FAILED,
+    INPUTS,
+    LOCK_NAME,
+    LOG_NAME,
+    RESTART_FILES,
+    RUN_OUTPUTS,
+    RUN_RECORD,
+    SCENE_JSON,
+    SELFPROP_FILES,
+    SUMMARY,
+    THERMO_TABLES,
+)
+from selfprop.scene import Scene, load_scene, scene_from_dict
 
 
 def _ours(name: str) -> bool:
@@ -82,155 +65,6 @@ def _ours(name: str) -> bool:
 def _bookkeeping(name: str) -> bool:
     """The lock file and temporary names: present in any directory selfprop has touched."""
     return name == LOCK_NAME or (name.endswith(".tmp") and _ours(name))
-
-
-# ------------------------------------------------------------------ identity
-def source_files() -> list[tuple[str, Path]]:
-    """Every source file of the installed package, by package-qualified name: each Python
-    module, template and plugin source (not the compiled plugin, whose bytes differ
-    between builds of the same sources)."""
-    import selfprop
-    import selfprop.analysis
-    import selfprop.fix_selfprop
-    import selfprop.templates
-    import selfprop.workflows
-
-    out = []
-    for pkg in (selfprop, selfprop.analysis, selfprop.workflows, selfprop.templates, selfprop.fix_selfprop):
-        root = Path(pkg.__file__ or "").parent
-        out += [(f"{pkg.__name__}/{f.name}", f) for f in sorted(root.iterdir())
-                if f.suffix in (".py", ".j2", ".cpp", ".h")]
-    return out
-
-
-@functools.cache
-def code_hash() -> str:
-    """sha256 of :func:`source_files`, computed once per process."""
-    h = hashlib.sha256()
-    for name, f in source_files():
-        h.update(name.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def template_contents(template_dirs: list[Path] | None) -> dict[str, str]:
-    """sha256 of every file in the user template folders, by path relative to its folder:
-    an edited template is another identity although the folder's path is the same."""
-    out: dict[str, str] = {}
-    for i, d in enumerate(template_dirs or []):
-        for f in sorted(p for p in Path(d).rglob("*") if p.is_file()):
-            out[f"{i}/{f.relative_to(d)}"] = hashlib.sha256(f.read_bytes()).hexdigest()
-    return out
-
-
-def physics_of(scene: Scene) -> dict[str, Any]:
-    """The validated scene, defaults filled in, without its name (a label, not physics)."""
-    return {k: v for k, v in scene.to_dict().items() if k != "name"}
-
-
-def _canonical(x: Any) -> Any:
-    """Numbers as floats (a = 1 and a = 1.0 are one scene), containers recursively."""
-    if isinstance(x, dict):
-        return {k: _canonical(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_canonical(v) for v in x]
-    if isinstance(x, int) and not isinstance(x, bool):
-        return float(x)
-    return x
-
-
-def identity(physics: dict[str, Any], template_dirs: list[Path] | None = None) -> str:
-    """The one identity of a run (or of a sweep chain): its physics, the template contents
-    and the code."""
-    blob = json.dumps({"physics": _canonical(physics), "templates": template_contents(template_dirs),
-                       "code": code_hash()}, sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def scene_identity(scene: Scene, template_dirs: list[Path] | None = None) -> str:
-    return identity({"scene": physics_of(scene)}, template_dirs)
-
-
-# ---------------------------------------------------------------- provenance
-@functools.cache
-def _plugin_identity() -> str:
-    """Path and sha256 of the plugin LAMMPS loads: two builds of one selfprop version
-    (another compiler, another lammps wheel) are told apart."""
-    from selfprop.fix_selfprop import plugin_path
-
-    try:
-        path = plugin_path()
-    except FileNotFoundError as exc:
-        return f"missing ({exc})"
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-    return f"{path} sha256:{digest} (built against lammps {dist_version('lammps')})"
-
-
-def dist_version(dist: str) -> str:
-    """Installed version of a distribution, or 'not installed'."""
-    try:
-        return metadata.version(dist)
-    except metadata.PackageNotFoundError:
-        return "not installed"
-
-
-def provenance() -> dict[str, str]:
-    """Versions of everything a run depends on (a copy: callers may extend it)."""
-    return dict(_provenance())
-
-
-@functools.cache
-def _provenance() -> dict[str, str]:
-    # looked up once per process: a sweep step paid 1.5 ms for it (docs/benchmarks.md)
-    return {
-        "selfprop": __version__,
-        "lammps": dist_version("lammps"),
-        "plugin": _plugin_identity(),
-        "python": sys.version.split()[0],
-        "platform": platform.platform(),
-        **{d: dist_version(d) for d in ("numpy", "scipy", "pandas", "mpich")},
-    }
-
-
-@functools.cache
-def git_revision() -> str | None:
-    """The commit (with ``-dirty`` for uncommitted changes) of the checkout the package runs
-    from, or None for an installed copy."""
-    import selfprop
-
-    root = Path(selfprop.__file__).resolve().parent.parent
-    if not (root / ".git").exists():
-        return None
-    try:
-        rev = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=40"],
-                             capture_output=True, text=True, timeout=10, check=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return rev or None
-
-
-def full_provenance(ident: str, template_dirs: list[Path] | None) -> dict[str, Any]:
-    """What a run's scene.json records about how it was made."""
-    return {
-        "identity": ident,
-        "code_hash": code_hash(),
-        "git_revision": git_revision(),
-        "versions": provenance(),
-        "templates": {"folders": [str(Path(t).resolve()) for t in template_dirs or []],
-                      "sha256": template_contents(template_dirs)},
-    }
-
-
-def reproduce_command(directory: Path, np_ranks: int = 1, template_dirs: list[Path] | None = None) -> str:
-    """The command that runs this scene again, to be typed in the run directory: it reads
-    the directory's own scene.json and writes a fresh sibling directory, so that it works
-    in a copy of the directory and can never overwrite the original."""
-    cmd = ["selfprop", "run", SCENE_JSON, "-o", f"../{directory.resolve().name}-reproduced"]
-    if np_ranks > 1:
-        cmd += ["--np", str(np_ranks)]
-    for t in template_dirs or []:
-        cmd += ["--templates", str(Path(t).resolve())]
-    return shlex.join(cmd)
 
 
 # ------------------------------------------------------------------ locking
@@ -301,20 +135,28 @@ class RunDir:
         value = data.get("identity") if isinstance(data, dict) else None
         return value if isinstance(value, str) else None
 
-    def finished(self) -> dict[str, Any] | None:
-        """The summary of this identity's finished run, if the directory holds one."""
+    def recorded(self) -> dict[str, Any] | None:
+        """The record (run.json) of the finished run the directory holds, of whatever
+        identity: its scene.json's, when the two agree."""
         try:
-            data = json.loads((self.path / SUMMARY).read_text())
+            data = json.loads((self.path / RUN_RECORD).read_text())
         except (OSError, ValueError):
             return None
-        if not isinstance(data, dict) or data.get("identity") != self.identity:
+        if not isinstance(data, dict) or data.get("identity") != self._recorded_identity():
+            return None
+        return data
+
+    def finished(self) -> dict[str, Any] | None:
+        """The record (run.json) of this identity's finished run, if the directory holds one."""
+        data = self.recorded()
+        if data is None or data.get("identity") != self.identity:
             return None
         if any(not (self.path / n).exists() for n in self.needs):
             return None
         return data
 
     def check(self, *, force: bool = False) -> dict[str, Any] | None:
-        """Refuse what must not be replaced, before anything is written; return the summary
+        """Refuse what must not be replaced, before anything is written; return the record
         of this identity's finished run (to reuse) or None (to run: always with ``force``)."""
         if not self.path.exists():
             return None
@@ -332,12 +174,12 @@ class RunDir:
                                  "choose an empty or new directory, or give --force to replace selfprop's "
                                  "files there (the others are kept)")
             # another identity's finished run, or one a resume could still finish
-            kept = SUMMARY in names or (FAILED not in names and any(n in RESTART_FILES for n in names))
+            kept = RUN_RECORD in names or (FAILED not in names and any(n in RESTART_FILES for n in names))
             if recorded != self.identity and kept:
                 raise SceneError(self.key, str(self.path), "holds a run of another scene, template or code version "
                                  f"(identity {recorded}; this one is {self.identity})",
                                  "choose another directory, or give --force to replace it")
-            if recorded == self.identity and kept and SUMMARY not in names:
+            if recorded == self.identity and kept and RUN_RECORD not in names:
                 raise SceneError(self.key, str(self.path), "holds a killed run of this scene with restart files",
                                  f"continue it with selfprop run --resume {self.path}, or give --force to start "
                                  "it again")
@@ -372,34 +214,41 @@ class RunDir:
             except RunError:
                 pass  # LAMMPS stopped before its first thermo row
 
-    def finish(self, df: pd.DataFrame, summary: dict[str, Any], *, csv: bool = True) -> dict[str, Any]:
-        """The tables, then summary.json (last: it marks the run done)."""
+    def finish(self, df: pd.DataFrame, record: dict[str, Any], *, csv: bool = True) -> dict[str, Any]:
+        """The tables, then run.json (last: it marks the run done). An earlier analysis
+        of the directory goes first: it belongs to another run."""
         (self.path / FAILED).unlink(missing_ok=True)
+        (self.path / SUMMARY).unlink(missing_ok=True)
         self.write_tables(df, csv=csv)
-        summary = {**summary, "identity": self.identity}
-        write_json(self.path / SUMMARY, summary)
-        return summary
+        record = {**record, "identity": self.identity}
+        write_json(self.path / RUN_RECORD, record)
+        return record
 
 
-def load_summary(directory: str | Path) -> dict[str, Any] | None:
-    p = Path(directory) / SUMMARY
-    if not p.exists():
-        return None
-    data: dict[str, Any] = json.loads(p.read_text())
+def scene_of(directory: str | Path) -> dict[str, Any]:
+    """The scene.json of a run directory, as written."""
+    data: dict[str, Any] = json.loads((Path(directory) / SCENE_JSON).read_text())
     return data
 
 
-def finite_or_null(values: dict[str, Any], reasons: dict[str, str]) -> dict[str, Any]:
-    """``values`` with every non-finite float replaced by None and its reason recorded in
-    ``null_reasons`` (strict JSON has no NaN)."""
-    out: dict[str, Any] = {}
-    why: dict[str, str] = {}
-    for k, v in values.items():
-        if isinstance(v, float) and not math.isfinite(v):
-            out[k] = None
-            why[k] = reasons.get(k, reasons.get("*", "not defined for this run"))
-        else:
-            out[k] = v
-    if why:
-        out["null_reasons"] = why
-    return out
+def scene_from_json(path: str | Path, key: str = "scene file") -> Scene:
+    """The scene recorded in a run directory's scene.json, validated again."""
+    text = read_input(path, key, "scene")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SceneError(key, str(path), f"is not valid JSON ({exc})", "give the scene.json of a run directory") \
+            from None
+    if not isinstance(data, dict) or not isinstance(data.get("scene"), dict):
+        raise SceneError(key, str(path), "holds no 'scene' table", "give the scene.json of a run directory")
+    return scene_from_dict(data["scene"])
+
+
+def load_scene_file(path: str | Path, key: str = "scene file") -> Scene:
+    """A scene TOML file, or the scene.json of a run directory (what its reproduce
+    command reads)."""
+    check_path(key, path)
+    read_input(path)  # every unusable file becomes one line, before the parser sees it
+    if str(path).endswith(".json"):
+        return scene_from_json(path)
+    return load_scene(path)

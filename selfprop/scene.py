@@ -19,8 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from selfprop.errors import SceneError
+from selfprop.errors import SceneError, read_input
 from selfprop.packing import check_overlaps, square_capacity, triangular_capacity
+from selfprop.resources import check_memory
 
 #: LAMMPS accepts random seeds in 1..900000000
 SEED_MAX = 900_000_000
@@ -259,8 +260,6 @@ def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
 # --------------------------------------------------------------------- loading
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene TOML file."""
-    from selfprop.errors import read_input
-
     p = Path(path)
     text = read_input(p, "scene file", "scene")
     try:
@@ -652,8 +651,6 @@ def validate(scene: Scene) -> None:
                 "give only one of N and C",
             )
     # before the lattice capacities, whose loops run over the rows of the box
-    from selfprop.initial import check_memory
-
     check_memory(scene)
     _check_reach(scene)
     if scene.init == "explicit":

@@ -26,8 +26,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from selfprop.deck import LOG_NAME
 from selfprop.engine import lmp_command, run_env, run_inprocess
+from selfprop.layout import LOG_NAME
 
 
 @dataclass(frozen=True)

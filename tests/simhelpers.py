@@ -17,10 +17,11 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from selfprop.deck import DUMP_NAME, LOG_NAME, Deck, write_deck
+from selfprop.deck import Deck, write_deck
 from selfprop.engine import lmp_command, parse_log, run_env, run_lmp
-from selfprop.run import run_scene
+from selfprop.layout import DUMP_NAME, LOG_NAME
 from selfprop.scene import Scene, scene_from_dict
+from selfprop.workflows.runs import run_scene
 
 Array = NDArray[np.float64]
 
@@ -34,7 +35,7 @@ class SceneRun:
 
 
 def run_scene_dict(data: dict[str, Any], directory: Path, **kwargs: Any) -> SceneRun:
-    """Validate a scene dict and run it with ``selfprop.run.run_scene`` in ``directory``."""
+    """Validate a scene dict and run it with ``selfprop.workflows.runs.run_scene`` in ``directory``."""
     scene = scene_from_dict(data)
     summary = run_scene(scene, directory, **kwargs)
     return SceneRun(scene, summary, parse_log(directory / LOG_NAME), directory)

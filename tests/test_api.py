@@ -29,14 +29,15 @@ def test_import_selfprop_is_light() -> None:
 
 
 def test_the_api_names_are_the_library_functions() -> None:
-    import selfprop.run as run_module
+    import inspect
+
     from selfprop import api, scene
 
-    assert selfprop.run is run_module and callable(selfprop.run)  # the module, made callable
-    assert run_module.run_scene is not None  # the module keeps its functions
+    assert selfprop.run is api.run  # a plain function: its signature is its own
+    assert list(inspect.signature(selfprop.run).parameters)[:2] == ["scene", "directory"]
     assert selfprop.sweep is api.sweep and selfprop.RunResult is api.RunResult
     assert selfprop.Scene is scene.Scene and selfprop.load_scene is scene.load_scene
-    assert set(selfprop.__all__) <= set(dir(selfprop))
+    assert set(selfprop.__all__) == set(dir(selfprop))  # no typing names or modules in the listing
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):
         selfprop.nothing  # noqa: B018
 

@@ -19,11 +19,13 @@ from typing import Any
 
 import pytest
 
-from selfprop.deck import DATA_NAME, DECK_NAME, SCENE_JSON, render_deck, write_deck
+from selfprop.deck import render_deck, write_deck
 from selfprop.engine import THERMO_COLUMNS, parse_log
 from selfprop.initial import make_state
+from selfprop.layout import DATA_NAME, DECK_NAME, SCENE_JSON
 from selfprop.mapping import to_lammps
-from selfprop.rundir import code_hash, scene_identity
+from selfprop.provenance import run_code_hash as code_hash
+from selfprop.provenance import scene_identity
 from selfprop.scene import Scene, load_scene, scene_from_dict
 
 HERE = Path(__file__).resolve().parent

@@ -21,9 +21,10 @@ from selfprop.deck import write_deck
 from selfprop.engine import parse_log, run_inprocess, run_lmp
 from selfprop.fix_selfprop import plugin_path
 from selfprop.mapping import to_lammps
-from selfprop.run import run_scene
-from selfprop.rundir import code_hash, scene_identity
+from selfprop.provenance import run_code_hash as code_hash
+from selfprop.provenance import scene_identity
 from selfprop.scene import scene_from_dict
+from selfprop.workflows.runs import run_scene
 from selfprop.workflows.sweep import run_sweep, sweep_from_dict
 
 BIN = Path(sys.executable).parent

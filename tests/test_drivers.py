@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from simhelpers import read_dump, run_scene_dict
 
-from selfprop.deck import DUMP_NAME
+from selfprop.layout import DUMP_NAME
 from selfprop.scene import DRIVERS, resolve_dt, scene_from_dict
 
 SMALL = {

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from selfprop import cli
-from selfprop.workflows.ensemble import aggregate
+from selfprop.analysis.seeds import aggregate
 
 #: 12 soft disks for half a time unit: a fraction of a second per run
 TINY = """\

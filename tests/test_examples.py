@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from selfprop.guards import preflight
-from selfprop.run import run_scene
 from selfprop.scene import Scene, load_scene
+from selfprop.workflows.runs import run_scene
 from selfprop.workflows.sweep import SweepSpec, build_chains, load_sweep, run_sweep
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

@@ -19,13 +19,14 @@ from typing import Any
 import pytest
 
 import selfprop.engine
-import selfprop.run
+import selfprop.simulate
 import selfprop.workflows.sweep
 from selfprop import cli
 from selfprop.errors import RunError
-from selfprop.run import FAILED, SUMMARY, run_scene
+from selfprop.layout import FAILED, SUMMARY
 from selfprop.rundir import RunDir
 from selfprop.scene import load_scene
+from selfprop.workflows.runs import run_scene
 
 SELFPROP = str(Path(sys.executable).parent / "selfprop")
 
@@ -255,7 +256,7 @@ def forbid_lammps(monkeypatch: pytest.MonkeyPatch) -> Callable[[], None]:
 
 def _forbid(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(subprocess, "Popen", no_lammps)
-    for module in (selfprop.engine, selfprop.run, selfprop.workflows.sweep):
+    for module in (selfprop.engine, selfprop.simulate, selfprop.workflows.sweep):
         for name in ("open_lammps", "run_lmp", "run_inprocess", "restart_step"):
             if hasattr(module, name):
                 monkeypatch.setattr(module, name, no_lammps)
@@ -342,7 +343,7 @@ def test_a_full_disk_is_refused_before_the_run(tmp_path: Path, capsys: pytest.Ca
     assert not (tmp_path / "a").exists()  # refused before the directory is created
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.toml"]  # and the probe is gone
 
-    need = selfprop.run.output_bytes(load_scene(tmp_path / "scene.toml"))
+    need = selfprop.simulate.output_bytes(load_scene(tmp_path / "scene.toml"))
     assert need > 12 * 796 * 8 * 10  # a dump of 796 frames of 12 disks is counted
     monkeypatch.setattr(shutil, "disk_usage", lambda p: shutil._ntuple_diskusage(10**9, 10**9 - 1000, 1000))
     assert cli.main(["run", str(tmp_path / "scene.toml"), "-o", str(tmp_path / "b")]) == 2

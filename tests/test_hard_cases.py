@@ -24,8 +24,8 @@ from selfprop.deck import write_deck
 from selfprop.engine import parse_log, run_inprocess, run_lmp
 from selfprop.errors import RunError, SceneError
 from selfprop.guards import GuardTripped, preflight, tripped
-from selfprop.run import run_scene
 from selfprop.scene import Scene, scene_from_dict
+from selfprop.workflows.runs import run_scene
 
 Y = 1.0e5
 GAMMA_CRIT = math.sqrt(2 * Y)

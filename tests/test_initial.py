@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from selfprop.deck import DATA_NAME, write_deck
+from selfprop.deck import write_deck
 from selfprop.engine import open_lammps
 from selfprop.errors import SceneError
 from selfprop.initial import make_state, rsa_positions
+from selfprop.layout import DATA_NAME
 from selfprop.packing import square_capacity, square_positions, triangular_capacity, triangular_positions
 from selfprop.scene import scene_from_dict
 

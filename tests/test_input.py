@@ -19,7 +19,8 @@ from selfprop.deck import render_deck, write_deck
 from selfprop.engine import run_inprocess
 from selfprop.errors import RunError, SceneError
 from selfprop.guards import drive_fix, tripped
-from selfprop.initial import BYTES_PER_BIN, _Grid, grid_cells, make_state, rsa_positions
+from selfprop.initial import _Grid, grid_cells, make_state, rsa_positions
+from selfprop.resources import BYTES_PER_BIN
 from selfprop.scene import TRIANGULAR_MAX_C, load_scene, scene_from_dict
 from selfprop.workflows.sweep import MAX_CHAIN_STEPS, build_chains, load_sweep, sweep_from_dict
 
@@ -201,9 +202,9 @@ def test_absurd_numbers_stop_with_one_line_naming_their_key(tmp_path: Path, body
 
 
 def test_memory_is_refused_with_the_number_and_the_fix(monkeypatch: pytest.MonkeyPatch) -> None:
-    import selfprop.initial as initial
+    import selfprop.resources as resources
 
-    monkeypatch.setattr(initial, "available_memory", lambda: 2**30)
+    monkeypatch.setattr(resources, "available_memory", lambda: 2**30)
     with pytest.raises(SceneError) as exc:
         scene_from_dict(small(box={"L": 2000.0}, disks={"N": 1_000_000, "init": "rsa"}))
     assert exc.value.key == "disks.N"

@@ -23,8 +23,8 @@ import pytest
 from selfprop.deck import render_deck, write_deck
 from selfprop.engine import run_inprocess
 from selfprop.errors import SceneError
-from selfprop.run import callback_driven, python_drive_callback
 from selfprop.scene import DUMP_FIELDS, SECTIONS, _fields, scene_from_dict
+from selfprop.simulate import callback_driven, python_drive_callback
 from selfprop.workflows.sweep import build_chains, sweep_from_dict
 
 #: inputs per run of the test, and the seed: the same inputs every time

@@ -260,8 +260,9 @@ def test_trajectory_does_not_depend_on_mass(tmp_path: Path) -> None:
 def collide_every(data: dict[str, Any], directory: Path, every: int) -> tuple[np.ndarray, pd.DataFrame]:
     from simhelpers import read_dump
 
-    from selfprop.deck import DUMP_NAME, LOG_NAME, write_deck
+    from selfprop.deck import write_deck
     from selfprop.engine import run_lmp
+    from selfprop.layout import DUMP_NAME, LOG_NAME
 
     data = {**data, "output": {"dump_every": every, "dump_fields": ["id", "x", "y", "z"]}}
     write_deck(scene_from_dict(data), directory)

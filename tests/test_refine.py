@@ -117,7 +117,7 @@ def test_refined_sweep_runs_continues_and_is_reused(tmp_path: Path) -> None:
     assert len(table) == len(res.summaries) and (table["chain"] == chain.identity).all()
     # the step a refined leg starts from runs again: so does the leg (its start state is new)
     assert leg.restart_in is not None
-    (leg.restart_in.parent / "summary.json").unlink()
+    (leg.restart_in.parent / "run.json").unlink()
     third = run_refined([chain], workers=1, progress=False, threshold=threshold)
     first_leg = next(r for lg, r in zip(third.legs, third.leg_results, strict=True) if lg.identity == leg.identity)
     assert first_leg.reused == 0 and len(first_leg.summaries) == len(leg.steps)

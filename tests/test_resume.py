@@ -26,7 +26,8 @@ import pytest
 
 from selfprop import cli
 from selfprop.engine import RESUME_MARK, lammps_error, parse_log
-from selfprop.run import SUMMARY, merged_thermo, truncate_dump
+from selfprop.layout import RUN_RECORD, SUMMARY
+from selfprop.simulate import merged_thermo, truncate_dump
 
 SELFPROP = str(Path(sys.executable).parent / "selfprop")
 
@@ -149,7 +150,7 @@ def test_resume_takes_the_newest_complete_restart(scenes: Path, capsys: pytest.C
     """A restart file cut short (its writer killed) is passed over for the other one."""
     out = scenes / "cut-restart"
     shutil.copytree(scenes / "full-chunked", out)
-    for name in (SUMMARY, "thermo.csv", "thermo.parquet"):
+    for name in (RUN_RECORD, SUMMARY, "thermo.csv", "thermo.parquet"):  # as killed
         (out / name).unlink()
     files = sorted(out.glob("restart.[ab]"), key=lambda p: p.stat().st_mtime_ns)
     older, newest = files

@@ -18,8 +18,10 @@ from test_sweep import BASE
 
 from selfprop import cli
 from selfprop.errors import SceneError
+from selfprop.layout import LOCK_NAME
 from selfprop.mapping import to_lammps
-from selfprop.rundir import LOCK_NAME, RunDir, code_hash, scene_identity, source_files
+from selfprop.provenance import run_code_hash, run_sources, scene_identity
+from selfprop.rundir import RunDir
 from selfprop.scene import load_scene, scene_from_dict
 from selfprop.workflows.sweep import build_chains, run_sweep, sweep_from_dict
 
@@ -137,13 +139,16 @@ def test_identity_covers_template_contents_and_every_source(tmp_path: Path) -> N
                                      "neighbor 0.5 bin\n{% endblock %}\n")
     assert scene_identity(s, [tpl]) != first  # same folder, other contents
     assert scene_identity(s) != first and scene_identity(s) == scene_identity(s.with_updates({}))
-    names = {n for n, _ in source_files()}
-    # the measurement rules are part of it, not only the deck and the mapping
-    for needed in ("selfprop/run.py", "selfprop.analysis/steady.py", "selfprop.analysis/stats.py",
-                   "selfprop.templates/deck.lmp.j2", "selfprop.fix_selfprop/fix_selfprop.cpp",
-                   "selfprop/mapping.py", "selfprop.workflows/sweep.py"):
+    names = {n for n, _ in run_sources()}
+    # the code that decides the run's files: the deck, its mapping and initial state, the
+    # engine that runs LAMMPS and reads its log, the templates and the plugin's sources
+    for needed in ("selfprop.deck", "selfprop.engine", "selfprop.mapping", "selfprop.scene", "selfprop.initial",
+                   "selfprop.templates/deck.lmp.j2", "selfprop.fix_selfprop/fix_selfprop.cpp"):
         assert needed in names, needed
-    assert len(code_hash()) == 16
+    # and nothing of what is derived from them: analysis, workflows, the command line
+    assert not [n for n in names if n.startswith(("selfprop.analysis", "selfprop.workflows", "selfprop.cli",
+                                                  "selfprop.api"))], names
+    assert len(run_code_hash()) == 16
 
 
 def test_scene_error_carries_its_parts() -> None:
@@ -183,7 +188,7 @@ def _strict(text: str) -> Any:
 
 
 def test_summary_is_strict_json_with_reasons_for_nulls(tmp_path: Path) -> None:
-    from selfprop.run import summarize
+    from selfprop.analysis.summary import summarize
 
     s = load_scene(write_scene(tmp_path / "a.toml"))
     # a measuring window of one thermo row: a mean, but no error bar and no balance
@@ -202,7 +207,7 @@ def test_summary_is_strict_json_with_reasons_for_nulls(tmp_path: Path) -> None:
 def test_summary_of_a_periodic_box_has_no_phase(tmp_path: Path) -> None:
     """`selfprop run` applies analysis/steady.py's rule of where the phase rule applies, as
     `selfprop analyze` does: a steady window of a walled box gets a phase, a periodic box none."""
-    from selfprop.run import summarize
+    from selfprop.analysis.summary import summarize
 
     s = load_scene(write_scene(tmp_path / "a.toml"))
     # a steady window whose order is far above the threshold
@@ -220,7 +225,8 @@ def test_summary_of_a_periodic_box_has_no_phase(tmp_path: Path) -> None:
 
 def test_summary_has_the_phase_and_the_documented_balance(tmp_path: Path) -> None:
     from selfprop.analysis.balance import energy_balance
-    from selfprop.run import run_scene, steady_state
+    from selfprop.analysis.summary import steady_state
+    from selfprop.workflows.runs import run_scene
 
     s = load_scene(write_scene(tmp_path / "a.toml"))
     summary = run_scene(s, tmp_path / "r")
@@ -299,8 +305,8 @@ def test_resume_from_the_final_restart_is_bit_identical(tmp_path: Path) -> None:
     assert cli.main(["run", str(path), "-o", str(out)]) == 0
     full = {n: (out / n).read_bytes() for n in ("thermo.csv", "summary.json")}
     # killed after its last restart file was written and before that step's thermo row
-    # (LAMMPS writes the restart first), so before the tables and the summary too
-    for n in ("thermo.csv", "thermo.parquet", "summary.json"):
+    # (LAMMPS writes the restart first), so before the tables, the record and the summary too
+    for n in ("thermo.csv", "thermo.parquet", "run.json", "summary.json"):
         (out / n).unlink()
     lines = (out / "log.lammps").read_text().splitlines(keepends=True)
     cut = max(i for i, ln in enumerate(lines) if ln.split()[:1] == [str(p.n_equil + p.n_measure)])
@@ -319,7 +325,8 @@ def test_a_killed_resumable_run_is_not_restarted_from_scratch(tmp_path: Path,
     path = _restart_scene(tmp_path)
     out = tmp_path / "run"
     assert cli.main(["run", str(path), "-o", str(out)]) == 0
-    (out / "summary.json").unlink()  # as killed
+    for n in ("run.json", "summary.json"):
+        (out / n).unlink()  # as killed
     before = files(out)
     capsys.readouterr()
     assert cli.main(["run", str(path), "-o", str(out)]) == 2
@@ -333,7 +340,7 @@ def test_a_corrupt_restart_says_how_far_the_run_got(tmp_path: Path, capsys: pyte
     out = tmp_path / "run"
     assert cli.main(["run", str(path), "-o", str(out)]) == 0
     last = int(pd.read_csv(out / "thermo.csv")["step"].iloc[-1])
-    for n in ("summary.json", "thermo.csv", "thermo.parquet"):
+    for n in ("run.json", "summary.json", "thermo.csv", "thermo.parquet"):
         (out / n).unlink()
     for n in ("restart.a", "restart.b"):
         (out / n).write_bytes(b"garbage")
@@ -360,14 +367,14 @@ def test_run_and_analyze_report_the_same_averages_under_the_same_names(tmp_path:
         assert row[key] == pytest.approx(run[key], rel=1e-12) if key != "phase" else row[key] == run[key], key
 
 
-def test_a_changed_measurement_rule_makes_cached_sweep_steps_stale(tmp_path: Path,
-                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
-    """code_hash covers analysis/steady.py and the rest: a change there is another chain."""
-    import selfprop.rundir
+def test_a_changed_run_code_makes_cached_sweep_steps_stale(tmp_path: Path,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    """run_code_hash covers the deck and the engine: a change there is another chain."""
+    import selfprop.provenance
 
     spec = sweep({})
     before = build_chains(spec, tmp_path)[0]
-    monkeypatch.setattr(selfprop.rundir, "code_hash", lambda: "steady.py edited")
+    monkeypatch.setattr(selfprop.provenance, "run_code_hash", lambda: "deck.py edited")
     after = build_chains(spec, tmp_path)[0]
     assert before.identity != after.identity and before.directory != after.directory
     assert before.steps[1].identity != after.steps[1].identity

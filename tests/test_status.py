@@ -10,7 +10,8 @@ import pandas as pd
 import pytest
 
 from selfprop import cli
-from selfprop.rundir import SUMMARY, locked
+from selfprop.layout import SUMMARY
+from selfprop.rundir import locked
 from selfprop.workflows.status import sweep_status
 from selfprop.workflows.sweep import build_chains, run_sweep, sweep_from_dict, write_plan
 

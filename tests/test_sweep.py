@@ -84,8 +84,13 @@ def test_chain_continues_through_restarts_and_is_reused(tmp_path: Path) -> None:
     assert sum(r.reused for r in again.chains) == 6
     pd.testing.assert_frame_equal(again.table.drop(columns=[]), t)
 
-    # a lost summary is redone, the rest reused
+    # a lost summary is derived again from the step's files: nothing runs
     (steps[2] / "summary.json").unlink()
+    third = run_sweep(s, tmp_path, workers=1, progress=False)
+    assert sum(r.reused for r in third.chains) == 6
+    pd.testing.assert_frame_equal(third.table, t)
+    # a lost run record is a run that did not finish: it is redone, the rest reused
+    (steps[2] / "run.json").unlink()
     third = run_sweep(s, tmp_path, workers=1, progress=False)
     assert sum(r.reused for r in third.chains) == 5
     forced = run_sweep(s, tmp_path, workers=1, progress=False, force=True)

@@ -11,8 +11,9 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from selfprop.run import check_scene, run_scene
 from selfprop.scene import Scene
+from selfprop.simulate import check_scene
+from selfprop.workflows.runs import run_scene
 from selfprop.workflows.sweep import _die_with_parent, step_cost
 
 

@@ -23,59 +23,23 @@ from __future__ import annotations
 import functools
 import math
 import re
-from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from selfprop.analysis.seeds import QUANTITIES, aggregate
 from selfprop.errors import SceneError
 from selfprop.files import write_json
-from selfprop.rundir import LOCK_NAME, RunDir, locked, scene_identity
+from selfprop.guards import preflight
+from selfprop.layout import LOCK_NAME
+from selfprop.provenance import scene_identity
+from selfprop.rundir import RunDir, locked
 from selfprop.scene import SEED_MAX, Scene, scene_from_dict
+from selfprop.simulate import check_scene
+from selfprop.workflows.runs import run_scene
 
-#: what an ensemble reports by default: the energy, |M| and the order parameter
-QUANTITIES = ("E", "abs_M", "order")
 ENSEMBLE_JSON = "ensemble.json"
 _SEED_DIR = re.compile(r"seed-[0-9]+")
-
-
-def _number(x: Any) -> float:
-    return float(x) if isinstance(x, int | float) and not isinstance(x, bool) else math.nan
-
-
-def aggregate(summaries: Sequence[dict[str, Any]], quantities: Sequence[str] = QUANTITIES) -> dict[str, Any]:
-    """Across-run statistics of ``summaries`` (run summaries, one per seed): per quantity
-    ``mean``, ``spread``, ``seed_err``, ``within_err``, ``ratio``, ``n`` (runs with a
-    finite value; the spread and what follows from it need two), and the verdict of the
-    windows: ``steady`` (every run's window), ``n_not_steady``, ``not_steady`` (their
-    positions), ``warnings`` and ``failed`` (each with the number of runs that gave it),
-    ``phases`` (count per phase)."""
-    k = len(summaries)
-    if k < 1:
-        raise ValueError("an ensemble needs at least one run")
-    out: dict[str, Any] = {"n_runs": k}
-    for q in quantities:
-        vals = np.array([_number(s.get(q)) for s in summaries])
-        errs = np.array([_number(s.get(f"{q}_err")) for s in summaries])
-        ok = np.isfinite(vals)
-        n = int(ok.sum())
-        mean = float(np.mean(vals[ok])) if n else math.nan
-        spread = float(np.std(vals[ok], ddof=1)) if n >= 2 else math.nan
-        fe = errs[ok & np.isfinite(errs)]
-        within = float(np.mean(fe)) if fe.size else math.nan
-        out[q] = {"mean": mean, "spread": spread, "seed_err": spread / math.sqrt(n) if n >= 2 else math.nan,
-                  "within_err": within, "ratio": spread / within if within > 0 else math.nan, "n": n}
-    not_steady = [i for i, s in enumerate(summaries) if not s.get("steady", True)]
-    out["steady"] = not not_steady
-    out["n_not_steady"] = len(not_steady)
-    out["not_steady"] = not_steady
-    for key in ("warnings", "failed"):
-        c: Counter[str] = Counter(str(w) for s in summaries for w in (s.get(key) or []))
-        out[key] = [{"text": w, "runs": n} for w, n in sorted(c.items())]
-    out["phases"] = dict(sorted(Counter(str(s.get("phase", "undetermined")) for s in summaries).items()))
-    return out
 
 
 def parse_seed_count(value: str | int) -> int:
@@ -133,9 +97,6 @@ def run_ensemble(scene: Scene, directory: str | Path, k: int, *, np_ranks: int =
     """Run the scene at K seeds in DIR/seed-S (each a RunDir: a finished run of the same
     identity is reused), aggregate them and write DIR/ensemble.json; return its content.
     Every seed's scene and directory is checked before the first run starts."""
-    from selfprop.guards import preflight
-    from selfprop.run import check_scene, run_scene
-
     run = run or run_scene
     directory = Path(directory)
     scenes = seed_scenes(scene, k)

@@ -40,7 +40,7 @@ from typing import Any
 import pandas as pd
 
 from selfprop.analysis.phase import VORTEX_THRESHOLD, Transition, transition
-from selfprop.rundir import identity
+from selfprop.provenance import identity
 from selfprop.scene import scene_from_dict, set_dotted
 from selfprop.workflows.sweep import RESTART_NAME, Chain, ChainResult, Step, execute_chains
 

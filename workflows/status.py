@@ -17,7 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from selfprop.errors import SceneError
-from selfprop.rundir import FAILED, SUMMARY, lock_held
+from selfprop.layout import FAILED, SUMMARY
+from selfprop.rundir import lock_held
 from selfprop.workflows.sweep import CHAIN_RECORD, PLAN
 
 STATES = ("done", "reused", "running", "failed", "incomplete", "pending")

@@ -44,8 +44,9 @@ from selfprop.analysis.phase import clear_phase
 from selfprop.errors import RunError, SceneError, read_input
 from selfprop.files import write_frame, write_json
 from selfprop.guards import preflight
-from selfprop.run import check_scene, run_in
-from selfprop.rundir import DECK_NAME, FINAL_RESTART, RunDir, code_hash, identity, locked, physics_of
+from selfprop.layout import DECK_NAME, FINAL_RESTART
+from selfprop.provenance import identity, physics_of, run_code_hash
+from selfprop.rundir import RunDir, locked
 from selfprop.scene import (
     Scene,
     _integer,
@@ -58,13 +59,11 @@ from selfprop.scene import (
     scene_from_dict,
     set_dotted,
 )
+from selfprop.simulate import check_scene
+from selfprop.workflows.runs import finished_summary, run_in
 
 RESTART_NAME = FINAL_RESTART
 DIRECTIONS = ("up", "down", "up_down")
-
-
-#: the chains' code identity (kept for callers of the old name)
-physics_version = code_hash
 
 
 # ---------------------------------------------------------------------- spec
@@ -373,7 +372,7 @@ def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: 
     return run_in(step_rundir(step, directory), step.scene, np_ranks=np_ranks, reuse=True, restart_in=rel,
                   final_restart=RESTART_NAME, csv=False, command=f"lmp -in {DECK_NAME}",
                   scene_extra={"continues_from": rel}, relative_time=True,
-                  summary_extra={"index": step.index, "direction": step.direction, "value": step.value})
+                  record_extra={"index": step.index, "direction": step.direction, "value": step.value})
 
 
 @dataclass
@@ -432,7 +431,7 @@ def _run_chain_locked(chain: Chain, force: bool, t0: float, on_step: OnStep | No
             continue
         d = chain.directory / step.dirname
         # once a step is run again, the later ones continue from a new restart file
-        done = None if rerun else step_rundir(step, d).finished()
+        done = None if rerun else finished_summary(step_rundir(step, d), step.scene)
         if done is not None:
             out.append(done)
             reused += 1
@@ -688,7 +687,7 @@ def collect(results: list[ChainResult], root: Path, name: str, wall_time_s: floa
         "name": name, "chains": len(results), "steps": len(table),
         "failures": [{"chain": f.identity, "point": f.point, "dir": f.failed_dir, "error": f.failure}
                      for f in failures],
-        "reused_steps": int(sum(r.reused for r in results)), "code_hash": code_hash(),
+        "reused_steps": int(sum(r.reused for r in results)), "code_hash": run_code_hash(),
         "wall_time_s": wall_time_s,
     })
     return SweepResult(table, failures, results, wall_time_s)

@@ -12,7 +12,6 @@ import json
 import logging
 import os
 import shlex
-import shutil
 import subprocess
 import sys
 import warnings
@@ -20,7 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from selfprop.errors import RunError, SceneError, read_input
+from selfprop.errors import RunError, SceneError
 
 if TYPE_CHECKING:
     from selfprop.scene import Scene
@@ -29,23 +28,20 @@ log = logging.getLogger(__name__)
 
 
 def load_scene_file(path: str) -> Scene:
-    """A scene TOML file, or the scene.json of a run directory (what its reproduce
-    command reads)."""
-    from selfprop.run import scene_from_json
-    from selfprop.scene import load_scene
+    """selfprop.rundir.load_scene_file, imported when a command needs a scene: ``selfprop
+    --help`` stays free of pandas."""
+    from selfprop.rundir import load_scene_file as load
 
-    check_path("scene file", path)
-    read_input(path)  # every unusable file becomes one line, before the parser sees it
-    if path.endswith(".json"):
-        return scene_from_json(path)
-    return load_scene(path)
+    return load(path)
 
 
 def _cmd_deck(args: argparse.Namespace) -> int:
     from selfprop.deck import portable_plugin, write_deck
-    from selfprop.run import callback_driven
-    from selfprop.rundir import RunDir, scene_identity
+    from selfprop.files import writable_dir
+    from selfprop.provenance import scene_identity
+    from selfprop.rundir import RunDir
     from selfprop.scene import plugin_styles
+    from selfprop.simulate import callback_driven
 
     scene = load_scene_file(args.scene)
     templates = _templates(args)
@@ -53,7 +49,7 @@ def _cmd_deck(args: argparse.Namespace) -> int:
     # integrator) runs in any LAMMPS with the GRANULAR package: no plugin line to write
     plugin_free = not plugin_styles(scene)
     plugin = portable_plugin() if args.portable and not plugin_free else None
-    out = _writable_dir(args.output)
+    out = writable_dir(args.output)
     rd = RunDir(out, scene_identity(scene, templates))
     if rd.check(force=args.force) is not None:
         print(f"{out} holds this scene's finished run already: left as it is")
@@ -101,7 +97,11 @@ def _cmd_lmp(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from selfprop.run import load_summary, output_bytes, resume_run, run_scene, scene_from_json
+    from selfprop.files import writable_dir
+    from selfprop.layout import RUN_RECORD
+    from selfprop.rundir import scene_from_json
+    from selfprop.simulate import output_bytes
+    from selfprop.workflows.runs import resume_run, run_scene
 
     if args.np < 1:
         raise SceneError("--np", args.np, "must be >= 1", "give the number of MPI ranks, e.g. --np 2")
@@ -116,9 +116,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if not (d / "scene.json").is_file():
             raise SceneError("--resume", str(d), "is not a run directory (no scene.json)",
                              "give the directory of a killed selfprop run")
-        out = _writable_dir(d, need_bytes=output_bytes(scene_from_json(d / "scene.json", "--resume")),
+        out = writable_dir(d, need_bytes=output_bytes(scene_from_json(d / "scene.json", "--resume")),
                             key="--resume")
-        complete = load_summary(out) is not None
+        complete = (out / RUN_RECORD).is_file()
         summary = resume_run(out, np_ranks=args.np, progress=args.quietness == 0)
         if complete:
             print(f"{out} was complete already: nothing to resume")
@@ -131,7 +131,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             raise SceneError(missing, None, "is missing", "give a scene file and -o DIR, or --resume DIR")
         scene = load_scene_file(args.scene)
         templates = _templates(args)
-        out = _writable_dir(args.output, need_bytes=output_bytes(scene))
+        out = writable_dir(args.output, need_bytes=output_bytes(scene))
         summary = run_scene(scene, out, np_ranks=args.np, template_dirs=templates, force=args.force,
                             progress=args.quietness == 0,
                             on_reuse=lambda _s: print(f"{out} holds this scene's finished run already "
@@ -155,7 +155,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _run_seeds(args: argparse.Namespace) -> int:
     """``selfprop run SCENE --seeds K -o DIR``: K seeds, each in DIR/seed-S, and DIR/ensemble.json."""
-    from selfprop.run import output_bytes
+    from selfprop.files import writable_dir
+    from selfprop.simulate import output_bytes
     from selfprop.workflows.ensemble import ENSEMBLE_JSON, parse_seed_count, run_ensemble, seed_scenes, table_lines
 
     k = parse_seed_count(args.seeds)
@@ -167,7 +168,7 @@ def _run_seeds(args: argparse.Namespace) -> int:
         raise SceneError(missing, None, "is missing", "give a scene file and -o DIR with --seeds")
     scene = load_scene_file(args.scene)
     seed_scenes(scene, k)  # the seed range, before the disk is probed
-    out = _writable_dir(args.output, need_bytes=k * output_bytes(scene))
+    out = writable_dir(args.output, need_bytes=k * output_bytes(scene))
     result = run_ensemble(scene, out, k, np_ranks=args.np, template_dirs=_templates(args), force=args.force,
                           on_reuse=lambda seed, _s: print(f"seed {seed}: finished run reused"))
     for line in table_lines(result):
@@ -200,55 +201,15 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
-def check_path(key: str, path: str | Path) -> Path:
-    """A path given on the command line: it reaches the reproduce command of scene.json
-    and the terminal, so control characters (a newline, a NUL, an escape) are refused."""
-    text = str(path)
-    bad = next((c for c in text if ord(c) < 32 or ord(c) == 127), None)
-    if bad is not None:
-        raise SceneError(key, text, f"holds the control character {bad!r}", "give a path without control characters")
-    if text == "":
-        raise SceneError(key, text, "is empty", "give a path")
-    return Path(text)
-
-
 def _templates(args: argparse.Namespace) -> list[Path] | None:
+    from selfprop.files import check_path
+
     if getattr(args, "templates", None):
         d = check_path("--templates", args.templates)
         if not d.is_dir():
             raise SceneError("--templates", str(d), "is not a directory", "give a folder holding deck.lmp.j2 overrides")
         return [d]
     return None
-
-
-def _writable_dir(path: str | Path, need_bytes: int = 0, key: str = "-o") -> Path:
-    """Prove the output directory writable, and its disk roomy enough for ``need_bytes``,
-    without creating it: a refusal leaves no directory behind (the run creates it once
-    every check has passed). An existing directory gets a probe file, written and removed;
-    a missing one is judged by the nearest folder above it that exists."""
-    d = check_path(key, path)
-    fix = "choose a writable directory with free space"
-    if d.exists() and not d.is_dir():
-        raise SceneError(key, str(d), "is a file, not a directory", "give a directory (it is created if missing)")
-    base = next((a for a in (d.absolute(), *d.absolute().parents) if a.exists()), Path("/"))
-    if not base.is_dir():
-        raise SceneError(key, str(d), f"cannot be written (Not a directory): {base} is a file", fix)
-    probe = base / f".selfprop-write-test-{os.getpid()}"
-    try:
-        probe.write_bytes(b"x" * 4096)
-    except OSError as exc:
-        raise SceneError(key, str(d), f"cannot be written ({exc.strerror})", fix) from None
-    finally:
-        try:
-            probe.unlink(missing_ok=True)
-        except OSError:
-            pass  # it was never written
-    if need_bytes > 0:
-        free = shutil.disk_usage(base).free
-        if free < need_bytes:
-            raise SceneError(key, str(d), f"has {free / 1e6:.3g} MB free, and the run writes about "
-                             f"{need_bytes / 1e6:.3g} MB", "free some space there or " + fix)
-    return d
 
 
 USAGE = """\
@@ -314,7 +275,7 @@ FORCE_HELP = ("replace what selfprop wrote in the output directory (another scen
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from selfprop import __version__
+    from selfprop.version import __version__
 
     p = argparse.ArgumentParser(prog="selfprop", description=USAGE, epilog=WORKFLOW,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

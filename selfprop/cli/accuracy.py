@@ -7,13 +7,13 @@ from typing import Any
 
 
 def _cmd_accuracy(args: argparse.Namespace) -> int:
-    from selfprop.cli import _writable_dir
     from selfprop.errors import SceneError
+    from selfprop.files import writable_dir
     from selfprop.workflows.studies.accuracy import FULL, QUICK, rule_text, run_study
 
     if args.jobs < 1:
         raise SceneError("--jobs", args.jobs, "must be >= 1", "give the number of runs at a time, e.g. --jobs 2")
-    out = _writable_dir(args.output)
+    out = writable_dir(args.output)
     cfg = QUICK if args.quick else FULL
     print(f"accuracy study ({'quick' if args.quick else 'full'}): dt = tc/k, k in "
           f"{', '.join(f'{k:g}' for k in cfg.k_values)}; {', '.join(cfg.integrators)} -> {out}")

@@ -35,7 +35,7 @@ def _column_map(items: list[str]) -> dict[str, str]:
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from selfprop.analysis.pipeline import Overrides, analyze
-    from selfprop.cli import _writable_dir
+    from selfprop.files import writable_dir
 
     if args.every < 1:
         raise InputError("--every", args.every, "must be >= 1", "use 1 to read every frame, K for every K-th")
@@ -46,7 +46,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
             raise InputError(flag, val, "must be a positive number", f"give e.g. {flag} 1")
     over = Overrides(Y=args.Y, R=args.R, m=args.m, dt=args.dt, t_equil=args.t_equil, gamma=args.gamma, a=args.a,
                      columns=_column_map(args.column or []))
-    out = _writable_dir(args.output)
+    out = writable_dir(args.output)
     # a warning is one line like the errors, not Python's file:line report with its source line
     shown = warnings.formatwarning
     warnings.formatwarning = lambda message, *_, **__: f"selfprop: warning: {message}\n"

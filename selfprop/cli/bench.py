@@ -13,9 +13,10 @@ from typing import Any
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from selfprop.cli import _writable_dir
     from selfprop.errors import SceneError
-    from selfprop.rundir import LOCK_NAME, locked
+    from selfprop.files import writable_dir
+    from selfprop.layout import LOCK_NAME
+    from selfprop.rundir import locked
     from selfprop.workflows.bench import NAMES
     from selfprop.workflows.bench.report import format_result
     from selfprop.workflows.bench.suite import run_benchmarks
@@ -24,7 +25,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         raise SceneError("--repeats", args.repeats, "must be >= 1", "give the number of interleaved repetitions")
     names = list(NAMES) if args.name is None else [args.name]
     keep = args.output is not None
-    workdir = _writable_dir(args.output) if keep else Path(tempfile.mkdtemp(prefix="selfprop-bench-"))
+    workdir = writable_dir(args.output) if keep else Path(tempfile.mkdtemp(prefix="selfprop-bench-"))
     if keep and not args.force and workdir.is_dir() and any(p.name != LOCK_NAME for p in workdir.iterdir()):
         # the benchmarks clear and rewrite their case folders: a user's files there would go
         raise SceneError("-o", str(workdir), "is not empty (an earlier benchmark, or files selfprop did not write)",

@@ -9,10 +9,10 @@ from typing import Any
 
 def _cmd_explore(args: argparse.Namespace) -> int:
     from selfprop.api import explore
-    from selfprop.cli import _writable_dir
+    from selfprop.files import writable_dir
     from selfprop.workflows.studies.explore import SECTIONS
 
-    out = _writable_dir(args.output)  # proves it writable without making it
+    out = writable_dir(args.output)  # proves it writable without making it
     record = explore(out, args.sections or None, workers=args.workers, force=args.force)
     print((out / "explore.md").read_text(), end="")
     print(f"done: {len(args.sections) or len(SECTIONS)} sections in {record['call_wall_time_s']:.0f} s; "

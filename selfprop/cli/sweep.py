@@ -21,8 +21,8 @@ def _check_scheduler(address: str | None) -> None:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from selfprop.cli import _writable_dir
     from selfprop.errors import SceneError
+    from selfprop.files import writable_dir
     from selfprop.workflows.sweep import build_chains, load_sweep, run_sweep
 
     if args.np < 1:
@@ -31,7 +31,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         raise SceneError("--workers", args.workers, "must be >= 1", "give the number of parallel runs")
     _check_scheduler(args.scheduler)
     spec = load_sweep(args.sweep)
-    out = _writable_dir(args.output)
+    out = writable_dir(args.output)
     chains = build_chains(spec, out, args.np)  # validates every scene before anything runs
     refine = f", then refined near each transition in steps of {', '.join(f'{r:g}' for r in spec.refine)}" \
         if spec.refine else ""
@@ -47,11 +47,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from selfprop.analysis.phase import bound_text
-    from selfprop.cli import _writable_dir
+    from selfprop.files import writable_dir
     from selfprop.workflows.studies.reproduce import reproduce
 
     _check_scheduler(args.scheduler)
-    out = _writable_dir(args.output)
+    out = writable_dir(args.output)
     report = reproduce("full" if args.full else "quick", out, force=args.force, workers=args.workers,
                        scheduler=args.scheduler, movie=args.movie, progress=args.quietness == 0)
     print(f"report: {out / 'report.md'}  (wall time {report['wall_time_s']:.0f} s)")
@@ -71,7 +71,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
-    from selfprop.cli import check_path
+    from selfprop.files import check_path
     from selfprop.workflows.status import sweep_status
 
     status = sweep_status(check_path("SWEEP_DIR", args.sweep_dir))

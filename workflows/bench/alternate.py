@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from selfprop.deck import DECK_NAME, LOG_NAME
+from selfprop.layout import DECK_NAME, LOG_NAME
 from selfprop.timing import Timing, parse_timings, run_timed
 from selfprop.workflows.bench.common import link_data
 

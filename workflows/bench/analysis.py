@@ -99,8 +99,8 @@ def _best(fn: Callable[[], object], repeat: int) -> float:
 
 
 def measure(N: int, work: Path, *, frames: int = 20, repeat: int = 3, sim_steps: int | None = None) -> Measurement:
-    from selfprop.run import run_scene
     from selfprop.scene import resolve_dt
+    from selfprop.workflows.runs import run_scene
 
     probe = _scene(N, 1.0, 0)
     dt = resolve_dt(probe)  # type: ignore[arg-type]

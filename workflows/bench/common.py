@@ -15,12 +15,13 @@ from typing import Any
 
 import numpy as np
 
-from selfprop.deck import DATA_NAME, DECK_NAME, render_deck
+from selfprop.deck import render_deck
 from selfprop.initial import State, make_state, write_data_file
+from selfprop.layout import DATA_NAME, DECK_NAME
 from selfprop.mapping import to_lammps
-from selfprop.run import run_scene
 from selfprop.scene import Scene, scene_from_dict
 from selfprop.timing import Case
+from selfprop.workflows.runs import run_scene
 
 R = 0.5
 #: the production deck with the benchmarks' settings (``tuning``) and a closing

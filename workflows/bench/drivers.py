@@ -8,8 +8,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from selfprop.run import python_drive_callback
 from selfprop.scene import Scene
+from selfprop.simulate import python_drive_callback
 from selfprop.timing import Case, interleave, median, paired_ratios, spread
 from selfprop.workflows.bench.alternate import run_alternating
 from selfprop.workflows.bench.common import bench_scene, deck_text, finish, make_case, start, steps_for, write_state

@@ -12,11 +12,13 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from selfprop.deck import LOG_NAME, provenance, render_deck
+from selfprop.analysis.summary import summarize
+from selfprop.deck import render_deck
 from selfprop.engine import lmp_command, open_lammps, parse_log, run_env, run_inprocess
 from selfprop.initial import make_state, write_data_file
+from selfprop.layout import LOG_NAME
 from selfprop.mapping import to_lammps
-from selfprop.run import summarize
+from selfprop.provenance import provenance
 from selfprop.scene import Scene, scene_from_dict
 from selfprop.timing import median, parse_timing
 from selfprop.workflows.bench.common import finish, start
@@ -49,8 +51,9 @@ def run_overhead(workdir: Path, *, n: int = 400, steps: int = 10_000, repeats: i
     """What a sweep step costs besides its LAMMPS loop, for an n-disk, steps-step run (in
     process, as the sweep runs one-rank steps), fresh and continued from a restart; and
     the pieces of that cost, each timed alone."""
+    from selfprop.provenance import run_code_hash as physics_version
     from selfprop.workflows.studies.reproduce import base_scene
-    from selfprop.workflows.sweep import RESTART_NAME, Step, physics_version, run_step
+    from selfprop.workflows.sweep import RESTART_NAME, Step, run_step
 
     root = workdir / "overhead"
     d = base_scene(t_equil=0.0)

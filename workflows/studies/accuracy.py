@@ -60,13 +60,15 @@ from selfprop.analysis.balance import energy_balance
 from selfprop.analysis.stats import Estimate
 from selfprop.analysis.steady import classify_phase
 from selfprop.analysis.verdict import exclusion_note, judge_table
-from selfprop.deck import LOG_NAME, render_deck, write_deck
+from selfprop.deck import render_deck, write_deck
 from selfprop.engine import open_lammps
 from selfprop.errors import RunError
-from selfprop.run import run_in, run_scene
-from selfprop.rundir import DECK_NAME, RunDir, identity, physics_of, scene_identity
+from selfprop.layout import DECK_NAME, LOG_NAME
+from selfprop.provenance import identity, physics_of, scene_identity
+from selfprop.rundir import RunDir
 from selfprop.scene import Scene, scene_from_dict, tc_undamped
 from selfprop.timing import Case, interleave, loop_time, median
+from selfprop.workflows.runs import run_in, run_scene
 
 INTEGRATORS = ("verlet", "gear3")
 

@@ -91,8 +91,8 @@ def thermo_bias(series: dict[str, np.ndarray], ratios: Sequence[float] = (5, 10,
 
 def run_summaries(scene: dict[str, Any], seeds: Sequence[int], out: Path) -> list[dict[str, Any]]:
     """``selfprop run`` of one scene at each seed (one LAMMPS process at a time)."""
-    from selfprop.run import run_scene
     from selfprop.scene import scene_from_dict
+    from selfprop.workflows.runs import run_scene
 
     rows = []
     for s in seeds:
@@ -135,8 +135,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args[0] if args else "calibration")
     out.mkdir(parents=True, exist_ok=True)
     ar1_bias().to_csv(out / "ar1_bias.csv", index=False)
-    from selfprop.run import run_scene
     from selfprop.scene import scene_from_dict
+    from selfprop.workflows.runs import run_scene
 
     with tempfile.TemporaryDirectory() as tmp:
         tables = []

@@ -338,7 +338,8 @@ def explore(out: str | Path, sections: Sequence[str] = SECTIONS, *, workers: int
     import json
 
     from selfprop.errors import SceneError
-    from selfprop.rundir import code_hash, locked
+    from selfprop.provenance import run_code_hash as code_hash
+    from selfprop.rundir import locked
 
     # checked before the output directory is made (the lock creates it)
     unknown = [s for s in sections if s not in RUNNERS]

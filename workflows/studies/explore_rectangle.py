@@ -315,8 +315,8 @@ def run_exploration(out: str | Path, aspects: Sequence[float] = (1, 2, 3), seeds
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from selfprop.cli import _writable_dir
     from selfprop.errors import SceneError
+    from selfprop.files import writable_dir as _writable_dir
 
     p = argparse.ArgumentParser(prog="python -m selfprop.workflows.studies.explore_rectangle", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

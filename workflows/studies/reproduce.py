@@ -60,20 +60,14 @@ from selfprop.analysis.study_figures import (
     fig_snapshot,
     step_dir,
 )
-from selfprop.deck import provenance
 from selfprop.files import write_json
 from selfprop.mapping import to_lammps
+from selfprop.provenance import provenance
+from selfprop.provenance import run_code_hash as physics_version
 from selfprop.scene import DEFAULT_DT_FRACTION
 from selfprop.workflows.refine import run_refined
 from selfprop.workflows.studies.report import report_markdown, trends
-from selfprop.workflows.sweep import (
-    Chain,
-    ChainResult,
-    SweepSpec,
-    build_chains,
-    collect,
-    physics_version,
-)
+from selfprop.workflows.sweep import Chain, ChainResult, SweepSpec, build_chains, collect
 
 Y_DEFAULT = 1.0e5
 #: ``selfprop reproduce --movie``: the fig5 run (gamma = 5) as an animation

@@ -36,12 +36,12 @@ from typing import Any
 import pandas as pd
 
 from selfprop.analysis.phase import Transition, add_phases, ensemble_transitions, transitions
+from selfprop.analysis.seeds import aggregate
 from selfprop.analysis.study_figures import _grid, _save, _style, styled
 from selfprop.errors import SceneError
 from selfprop.files import write_json
 from selfprop.mapping import to_lammps
 from selfprop.scene import scene_from_dict
-from selfprop.workflows.ensemble import aggregate
 from selfprop.workflows.refine import run_refined
 from selfprop.workflows.studies.reproduce import base_scene, refined_steps_max
 from selfprop.workflows.sweep import SweepSpec, build_chains, collect
@@ -373,7 +373,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="no runs: waiting.json and the figure from the sweep tables of an earlier run in DIR")
     args = p.parse_args(argv)
     try:
-        from selfprop.cli import _writable_dir
+        from selfprop.files import writable_dir as _writable_dir
 
         if args.seeds < 1 or args.workers < 1:
             bad = "--seeds" if args.seeds < 1 else "--workers"

@@ -1,12 +1,15 @@
-"""``selfprop run``: render a scene, run it, write the thermo table and summary.json;
-``selfprop run --resume DIR``: continue a killed run from its last restart file.
+"""The core run: render a scene, run it in LAMMPS, write its thermo table and run.json;
+continue a killed run from its last restart file. It writes LAMMPS's outputs and knows
+nothing of averages: ``selfprop run`` composes it with the analysis's summary on a
+higher floor (selfprop.workflows.runs).
 
 A run directory holds in.lmp, data.lmp, scene.json (inputs and provenance, with the
-command that reproduces the run), log.lammps, thermo.parquet, thermo.csv and
-summary.json. Every file selfprop writes is written to a temporary name and renamed;
-summary.json comes last: its presence is the run's "done" postcondition. A run that
-LAMMPS stops leaves a FAILED file (LAMMPS's message), its log and the thermo tables of
-the rows it wrote. A run killed outright leaves neither summary.json nor FAILED.
+command that reproduces the run), log.lammps, thermo.parquet, thermo.csv and run.json
+(the run's record: identity, wall time, ranks). Every file selfprop writes is written to
+a temporary name and renamed; run.json comes last: its presence is the run's "done"
+postcondition. A run that LAMMPS stops leaves a FAILED file (LAMMPS's message), its log
+and the thermo tables of the rows it wrote. A run killed outright leaves neither
+run.json nor FAILED.
 
 Resuming. With ``[output] restart_every = K`` LAMMPS writes restart.a and restart.b in
 turn, so one of them is complete whenever the other is cut short by a kill. ``resume_run``
@@ -23,19 +26,16 @@ step (``run K upto``, ``run 2K upto``, ...), which performs the same setup there
 
 from __future__ import annotations
 
-import json
 import logging
 import re
-import sys
 import time
-import types
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from selfprop.analysis.summary import steady_state, summarize
 from selfprop.deck import Deck, checked_render, write_deck
 from selfprop.engine import (
     RESUME_MARK_PREFIX,
@@ -45,31 +45,18 @@ from selfprop.engine import (
     run_inprocess,
     run_lmp,
 )
-from selfprop.errors import RunError, SceneError, read_input
+from selfprop.errors import RunError, SceneError
 from selfprop.files import write_text
 from selfprop.guards import preflight, raise_if_tripped
+from selfprop.initial import State
+from selfprop.layout import DECK_NAME, DUMP_NAME, LOG_NAME, RESTART_FILES, RESUME_DECK, SCENE_JSON
 from selfprop.mapping import to_lammps
 from selfprop.progress import follow_run
-from selfprop.rundir import (
-    DECK_NAME,
-    DUMP_NAME,
-    FAILED,
-    LOG_NAME,
-    RESTART_FILES,
-    RESUME_DECK,
-    SCENE_JSON,
-    SUMMARY,
-    THERMO_TABLES,
-    RunDir,
-    load_summary,
-    reproduce_command,
-    scene_identity,
-)
-from selfprop.scene import Scene, scene_from_dict
+from selfprop.provenance import reproduce_command, scene_identity
+from selfprop.rundir import RunDir, scene_from_json, scene_of
+from selfprop.scene import Scene
 
 log = logging.getLogger(__name__)
-
-__all__ = ["FAILED", "SUMMARY", "THERMO_TABLES", "load_summary", "resume_run", "run_scene", "steady_state", "summarize"]
 
 
 def output_bytes(scene: Scene) -> int:
@@ -138,29 +125,42 @@ def check_scene(scene: Scene, np_ranks: int, fix: str) -> None:
     check_ranks(scene, np_ranks, fix)
 
 
-def run_in(rd: RunDir, scene: Scene, *, np_ranks: int = 1, inprocess: bool = False, reuse: bool = False,
-           template_dirs: list[Path] | None = None, restart_in: str | None = None,
-           final_restart: str | None = None, csv: bool = True, command: str | None = None,
-           scene_extra: dict[str, Any] | None = None, relative_time: bool = False,
-           summary_extra: dict[str, Any] | None = None, force: bool | None = None,
-           progress: bool = False) -> dict[str, Any]:
-    """Write, run and summarise one scene in a checked run directory; the one life of a run
+@dataclass(frozen=True)
+class Outcome:
+    """A finished core run: its directory, its record (run.json) and whether a finished
+    run of the same identity was found there and reused (nothing ran)."""
+
+    directory: Path
+    record: dict[str, Any]
+    reused: bool
+
+
+def simulate_in(rd: RunDir, scene: Scene, *, np_ranks: int = 1, inprocess: bool = False, reuse: bool = False,
+                template_dirs: list[Path] | None = None, restart_in: str | None = None,
+                final_restart: str | None = None, csv: bool = True, command: str | None = None,
+                scene_extra: dict[str, Any] | None = None, relative_time: bool = False,
+                record_extra: dict[str, Any] | None = None, force: bool | None = None,
+                progress: bool = False, state: State | None = None) -> Outcome:
+    """Write and run one scene in a checked run directory; the one life of a run
     (``selfprop run``, sweep steps, the accuracy study).
 
     ``restart_in``: start from that restart file; ``final_restart``: end by writing one;
-    ``relative_time``: measure t_equil from the first row (a continued run's clock starts
-    where its predecessor stopped); ``force`` (not None): check the directory again once
+    ``relative_time``: the run's clock starts where its predecessor stopped, and the record
+    keeps that start (``t_offset``) for the analysis, which measures t_equil from it;
+    ``record_extra``: what run.json carries for the analysis of this run (a sweep step's
+    index, direction and value); ``force`` (not None): check the directory again once
     locked (another run may have finished there since the caller's check); ``progress``:
-    a progress line on stderr from the thermo rows as they arrive. A LAMMPS
-    failure raises RunError (LAMMPS's message and the directory) after FAILED and the
-    tables of the partial log are written."""
+    a progress line on stderr from the thermo rows as they arrive; ``state``: the initial
+    state the caller's preflight made (else it is made here). A LAMMPS failure raises
+    RunError (LAMMPS's message and the directory) after FAILED and the tables of the
+    partial log are written."""
     with rd.lock() as lock:
         done = None if force is None else rd.check(force=force)
         if done is not None:
-            return done
+            return Outcome(rd.path, done, True)
         rd.clear(inputs=True)
         deck = write_deck(scene, rd.path, template_dirs=template_dirs, ident=rd.identity, restart_in=restart_in,
-                          final_restart=final_restart, extra=scene_extra,
+                          final_restart=final_restart, extra=scene_extra, state=state,
                           command=command or reproduce_command(rd.path, np_ranks, template_dirs))
         p = deck.params
         log.info("run '%s' in %s: N = %d, %d steps of dt = %.4g (t = %g), %d rank(s)", scene.name, rd.path, p.N,
@@ -174,50 +174,27 @@ def run_in(rd: RunDir, scene: Scene, *, np_ranks: int = 1, inprocess: bool = Fal
             rd.fail(exc, lambda: parse_log(rd.path / LOG_NAME), csv=csv)
             raise_if_tripped(exc, rd.path)
             raise
-        wall = time.perf_counter() - t0
-        t_offset = float(df["time"].iloc[0]) if relative_time else 0.0
-        summary = summarize(df.assign(time=df["time"] - t_offset) if relative_time else df, scene)
-        summary.update(wall_time_s=wall, np=np_ranks, **(summary_extra or {}))
+        record: dict[str, Any] = {"wall_time_s": time.perf_counter() - t0, "np": np_ranks}
         if relative_time:
-            summary["t_offset"] = t_offset
-        return rd.finish(df, summary, csv=csv)
+            record["t_offset"] = float(df["time"].iloc[0])
+        if record_extra:
+            record["extra"] = dict(record_extra)
+        return Outcome(rd.path, rd.finish(df, record, csv=csv), False)
 
 
-def run_scene(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inprocess: bool = False,
-              template_dirs: list[Path] | None = None, force: bool = False,
-              on_reuse: Any = None, progress: bool = False) -> dict[str, Any]:
-    """Render, run and summarise one scene in ``directory``; return the summary. A
-    directory holding this identity's finished run is reused (``on_reuse(summary)`` is
-    called); one holding anything else is refused unless ``force`` (selfprop.rundir).
-    ``progress``: a progress line on stderr (selfprop.progress)."""
+def simulate(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inprocess: bool = False,
+             template_dirs: list[Path] | None = None, force: bool = False, progress: bool = False) -> Outcome:
+    """Render and run one scene in ``directory``. A directory holding this identity's
+    finished run is reused; one holding anything else is refused unless ``force``
+    (selfprop.rundir). ``progress``: a progress line on stderr (selfprop.progress)."""
     check_scene(scene, np_ranks, "run it with --np 1, or pick another drive.driver")
-    preflight(scene)
+    state = preflight(scene)
     rd = RunDir(directory, scene_identity(scene, template_dirs))
     done = rd.check(force=force)
     if done is not None:
-        if on_reuse is not None:
-            on_reuse(done)
-        return done
-    return run_in(rd, scene, np_ranks=np_ranks, inprocess=inprocess, template_dirs=template_dirs, force=force,
-                  progress=progress)
-
-
-def scene_of(directory: str | Path) -> dict[str, Any]:
-    data: dict[str, Any] = json.loads((Path(directory) / SCENE_JSON).read_text())
-    return data
-
-
-def scene_from_json(path: str | Path, key: str = "scene file") -> Scene:
-    """The scene recorded in a run directory's scene.json, validated again."""
-    text = read_input(path, key, "scene")
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise SceneError(key, str(path), f"is not valid JSON ({exc})", "give the scene.json of a run directory") \
-            from None
-    if not isinstance(data, dict) or not isinstance(data.get("scene"), dict):
-        raise SceneError(key, str(path), "holds no 'scene' table", "give the scene.json of a run directory")
-    return scene_from_dict(data["scene"])
+        return Outcome(rd.path, done, True)
+    return simulate_in(rd, scene, np_ranks=np_ranks, inprocess=inprocess, template_dirs=template_dirs, force=force,
+                       progress=progress, state=state)
 
 
 # ------------------------------------------------------------------ resuming
@@ -326,10 +303,11 @@ def _reached(directory: Path) -> str:
     return "the run wrote no thermo row" if step is None else f"the run reached step {step}"
 
 
-def resume_run(directory: str | Path, *, np_ranks: int = 1, inprocess: bool = False,
-               progress: bool = False) -> dict[str, Any]:
-    """Continue a run that was killed, from its newest complete restart file; return the
-    summary of the whole run. A run that is already complete is returned as it is.
+def resume(directory: str | Path, *, np_ranks: int = 1, inprocess: bool = False,
+           progress: bool = False) -> tuple[Scene, Outcome]:
+    """Continue a run that was killed, from its newest complete restart file; return its
+    scene and the outcome of the whole run. A run that is already complete is returned as
+    it is (``reused``).
 
     The continuation is the run's own deck rendered as its resume variant (block header:
     append to the log behind a marker; block box_and_disks: read_restart; block output:
@@ -354,7 +332,7 @@ def resume_run(directory: str | Path, *, np_ranks: int = 1, inprocess: bool = Fa
     with rd.lock() as lock:
         done = rd.finished()
         if done is not None:
-            return done
+            return scene, Outcome(d, done, True)
         if scene_identity(scene, template_dirs) != rd.identity:
             raise SceneError(key, str(d), "was run by another selfprop code version or other template contents: "
                              "a continuation would mix two", again)
@@ -383,19 +361,5 @@ def resume_run(directory: str | Path, *, np_ranks: int = 1, inprocess: bool = Fa
             rd.fail(exc, lambda: merged_thermo(d / LOG_NAME, scene.run.thermo_every))
             raise_if_tripped(exc, d)
             raise
-        summary = summarize(df, scene)
-        summary.update(wall_time_s=time.perf_counter() - t0, np=np_ranks, resumed=resumes_in_log(d / LOG_NAME))
-        return rd.finish(df, summary)
-
-
-class _CallableModule(types.ModuleType):
-    """``selfprop.run`` is this module (``import selfprop.run`` binds it on the package)
-    and the API's run: calling the module is :func:`selfprop.api.run`."""
-
-    def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        from selfprop.api import run
-
-        return run(*args, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule
+        record = {"wall_time_s": time.perf_counter() - t0, "np": np_ranks, "resumed": resumes_in_log(d / LOG_NAME)}
+        return scene, Outcome(d, rd.finish(df, record), False)
