@@ -25,6 +25,7 @@ import numpy as np
 from selfprop.analysis.dump import Frame, iter_frames
 from selfprop.analysis.errors import InputError
 from selfprop.analysis.observables import order_parameter
+from selfprop.analysis.pipeline import Overrides, locate, resolve_params
 
 log = logging.getLogger(__name__)
 
@@ -126,7 +127,6 @@ def write_movie(source: str | Path, output: str | Path, *, fps: int = 15, every:
     under a temporary name and renamed when complete."""
     import matplotlib
 
-    from selfprop.analysis.pipeline import Overrides, locate, resolve_params
 
     out = Path(output)
     if out.suffix.lower() not in FORMATS:

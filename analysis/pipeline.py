@@ -43,6 +43,8 @@ from selfprop.analysis.stats import Estimate, mean_with_error
 from selfprop.analysis.steady import NOT_APPLICABLE, measurement_start, phase_rule_exclusions
 from selfprop.analysis.summary import window_averages
 from selfprop.analysis.vortices import find_vortices
+from selfprop.engine import parse_log
+from selfprop.errors import RunError
 from selfprop.files import write_frame
 from selfprop.layout import THERMO_TABLES
 
@@ -447,8 +449,6 @@ def load_thermo(path: Path, over: Overrides) -> pd.DataFrame:
         elif kind == "csv":
             df = pd.read_csv(path)
         else:
-            from selfprop.engine import parse_log
-            from selfprop.errors import RunError
 
             try:
                 df = parse_log(path)

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from selfprop.analysis.figures import FORMATS, save
+from selfprop.analysis.dump import read_frame
+from selfprop.analysis.figures import FORMATS, save, snapshot
 from selfprop.analysis.phase import (
     P_MISFIT,
     STATE_EQUATION_C_MIN,
@@ -250,8 +251,6 @@ def step_dir(root: Path, row: Any) -> Path | None:
 @styled
 def fig_snapshot(dump: Path, out: Path, name: str, title: str, *, formats: Sequence[str] = FORMATS) -> list[str]:
     """The dump's last frame drawn by selfprop.analysis (disks to scale, velocities, walls)."""
-    from selfprop.analysis.dump import read_frame
-    from selfprop.analysis.figures import snapshot
 
     f = read_frame(dump, -1)
     radius = f.radius if f.radius is not None else 0.5

@@ -18,7 +18,8 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from selfprop.scene import Scene
-    from selfprop.workflows.sweep import SweepResult, SweepSpec
+    from selfprop.workflows.spec import SweepSpec
+    from selfprop.workflows.sweep import SweepResult
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,8 @@ def sweep(spec: SweepSpec | dict[str, Any] | str | Path, directory: str | Path, 
     """Run a sweep (a ``SweepSpec``, the dict of a sweep file, or a sweep TOML file) into
     ``directory``, as ``selfprop sweep`` does; the result's ``.table`` is sweep.parquet
     (one row per step, ``path`` its run directory), ``.failures`` the failed chains."""
-    from selfprop.workflows.sweep import SweepSpec, load_sweep, run_sweep, sweep_from_dict
+    from selfprop.workflows.spec import SweepSpec, load_sweep, sweep_from_dict
+    from selfprop.workflows.sweep import run_sweep
 
     if isinstance(spec, str | Path):
         spec = load_sweep(spec)

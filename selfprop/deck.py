@@ -25,8 +25,7 @@ from selfprop.initial import State, make_state, write_data_file
 from selfprop.layout import DATA_NAME, DECK_NAME, DUMP_NAME, LOG_NAME, SCENE_JSON
 from selfprop.mapping import LammpsParams, to_lammps
 from selfprop.provenance import full_provenance, reproduce_command, scene_identity
-from selfprop.resources import neighbor_skin
-from selfprop.scene import Scene, plain_text
+from selfprop.scene import Scene, neighbor_skin, plain_text
 from selfprop.version import __version__
 
 TEMPLATE = "deck.lmp.j2"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import re
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
@@ -21,7 +22,6 @@ import numpy as np
 
 from selfprop.errors import SceneError, read_input
 from selfprop.packing import check_overlaps, square_capacity, triangular_capacity
-from selfprop.resources import check_memory
 
 #: LAMMPS accepts random seeds in 1..900000000
 SEED_MAX = 900_000_000
@@ -333,7 +333,7 @@ def name_from_file(path: Path) -> str:
     return _NAME_BAD.sub("_", path.stem)[:1000] or "scene"
 
 
-def _number(key: str, value: Any, *, positive: bool = False, nonneg: bool = False,
+def check_number(key: str, value: Any, *, positive: bool = False, nonneg: bool = False,
             maximum: float = MAGNITUDE_MAX) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise SceneError(key, value, "must be a number", f"write {key.split('.')[-1]} = 1.0")
@@ -353,7 +353,7 @@ def _number(key: str, value: Any, *, positive: bool = False, nonneg: bool = Fals
     return v
 
 
-def _integer(key: str, value: Any, *, minimum: int | None = None, maximum: int = LAMMPS_MAX_INT) -> int:
+def check_integer(key: str, value: Any, *, minimum: int | None = None, maximum: int = LAMMPS_MAX_INT) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise SceneError(key, value, "must be an integer", f"write {key.split('.')[-1]} = 100")
     if minimum is not None and value < minimum:
@@ -413,7 +413,7 @@ _MAXIMA = {"contact.Y": Y_MAX}
 #: the type check of every scene key, by the type of its field (scene and sweep files
 #: both go through it, so a sweep accepts exactly what a scene accepts)
 _TYPE_CHECKS: dict[str, Any] = {
-    "int": lambda k, v: _integer(k, v),
+    "int": lambda k, v: check_integer(k, v),
     "bool": _flag,
     "str": _string,
     "list[str]": _dump_fields,
@@ -435,7 +435,7 @@ def check_value(key: str, value: Any, label: str | None = None) -> Any:
         return value
     kind = kind.removesuffix(" | None")
     if kind == "float" or (kind == "float | str" and not isinstance(value, str)):
-        return _number(name, value, maximum=_MAXIMA.get(key, MAGNITUDE_MAX))
+        return check_number(name, value, maximum=_MAXIMA.get(key, MAGNITUDE_MAX))
     if kind == "float | str":
         return value  # the "tc/K" form, parsed by resolve_dt
     check = _TYPE_CHECKS.get(kind)
@@ -498,7 +498,7 @@ def resolve_dt(scene: Scene) -> float:
                              "(5000 times finer than the accuracy study needs)",
                              f'use at most "tc/{MAX_STEPS_PER_CONTACT:g}"; the default is "tc/{DEFAULT_DT_FRACTION:g}"')
         return tc / k
-    value = _number("run.dt", dt, positive=True)
+    value = check_number("run.dt", dt, positive=True)
     if value < tc / MAX_STEPS_PER_CONTACT:
         raise SceneError("run.dt", dt, f"is below tc/{MAX_STEPS_PER_CONTACT:g} = {tc / MAX_STEPS_PER_CONTACT:.3g} "
                          f"(tc = pi/sqrt(2Y) = {tc:.4g}), 5000 times finer than the accuracy study needs",
@@ -559,6 +559,68 @@ def _check_plugin_free(scene: Scene) -> None:
                          '"verlet", or contacts = true')
 
 
+# ------------------------------------------------------------------ resources
+def neighbor_skin(scene: Scene) -> float:
+    """Skin of the neighbour list: 0.3 disk diameters (see docs/benchmarks.md)."""
+    return 0.3 * 2.0 * scene.disks.R
+
+
+#: bytes per disk while a deck is made and run, the largest of the moments: the
+#: initial state as arrays and as Python floats and data-file lines (measured with
+#: tracemalloc for 9e4 disks: 680 B), then the LAMMPS atom (287 B, docs/benchmarks.md);
+#: rounded up to cover the RSA grid and the allocator
+BYTES_PER_DISK = 1200
+#: LAMMPS bins the box for its neighbour lists into squares of half the neighbour cutoff
+#: (2R + skin), whatever few disks the box holds, and refuses more than 2^31 - 1 bins
+#: ("Too many neighbor bins"). Measured: 30 disks take 462 MB more in L = 5000 than in
+#: L = 50 (peak RSS of lmp, 5.9e7 bins), 7.8 B per bin
+BYTES_PER_BIN = 8
+MAX_BINS = 2**31 - 1
+
+
+def neighbor_bins(scene: Scene) -> tuple[float, float]:
+    """(number, side) of the LAMMPS neighbour bins of the scene's box (a float: it may be huge)."""
+    size = 0.5 * (2 * scene.disks.R + neighbor_skin(scene))
+    # the bins cover the box and a margin of ghost bins on each side
+    return (scene.box.lx / size + 4) * (scene.box.ly / size + 4), size
+
+
+def available_memory() -> int:
+    """Bytes of memory this machine can give now (MemAvailable), or its total."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+
+
+def check_memory(scene: Scene) -> None:
+    """Refuse, before anything is allocated, a scene whose initial state or LAMMPS run
+    needs more memory than this machine has, naming the number and the fix."""
+    bins, size = neighbor_bins(scene)
+    box_key = "box.L" if scene.box.L is not None else ("box.Lx" if scene.box.lx >= scene.box.ly else "box.Ly")
+    box_value = scene.box.L if scene.box.L is not None else max(scene.box.lx, scene.box.ly)
+    disks = BYTES_PER_DISK * scene.N
+    need = disks + BYTES_PER_BIN * bins
+    have = available_memory()
+    if need > have:
+        if disks >= BYTES_PER_BIN * bins:
+            key, value = ("disks.C", scene.disks.C) if scene.disks.N is None else ("disks.N", scene.disks.N)
+            what, fix = f"{scene.N} disks", "lower N (or C), or run on a machine with more memory"
+        else:
+            key, value = box_key, box_value
+            what, fix = f"{bins:.3g} neighbour bins of LAMMPS", "use a smaller box, or a machine with more memory"
+        raise SceneError(key, value, f"needs about {need / 2**30:.3g} GiB of memory ({what}), more than the "
+                         f"{have / 2**30:.3g} GiB available", fix)
+    if bins > MAX_BINS:
+        raise SceneError(box_key, box_value,
+                         f"needs {bins:.3g} neighbour bins of LAMMPS (squares of side {size:g}), "
+                         f"more than the {MAX_BINS} it allows", "use a smaller box")
+
+
 def validate(scene: Scene) -> None:
     """Check every value; raise SceneError on the first that cannot be simulated."""
     b, d, c, dr, r, o = scene.box, scene.disks, scene.contact, scene.drive, scene.run, scene.output
@@ -573,8 +635,8 @@ def validate(scene: Scene) -> None:
     for key in ("L", "Lx", "Ly"):
         val = getattr(b, key)
         if val is not None:
-            _number(f"box.{key}", val, positive=True)
-    _number("disks.R", d.R, positive=True)
+            check_number(f"box.{key}", val, positive=True)
+    check_number("disks.R", d.R, positive=True)
     for key in ("L", "Lx", "Ly"):
         val = getattr(b, key)
         if val is not None and val > BOX_MAX_DIAMETERS * 2 * d.R:
@@ -584,8 +646,8 @@ def validate(scene: Scene) -> None:
                              f"use a box of at most {BOX_MAX_DIAMETERS * 2 * d.R:g}")
 
     # disks
-    R = _number("disks.R", d.R, positive=True)
-    m = _number("disks.m", d.m, positive=True)
+    R = check_number("disks.R", d.R, positive=True)
+    m = check_number("disks.m", d.m, positive=True)
     # the data file holds m as the density m / (4/3 pi R^3), which a double must hold
     density = m / (4.0 / 3.0 * math.pi * R**3) if R**3 > 0 else math.inf
     if not 1e-300 < density < 1e300:
@@ -606,8 +668,8 @@ def validate(scene: Scene) -> None:
         raise SceneError("disks.init_velocity", d.init_velocity,
                          "needs walls: in a periodic box the two rotations shear against each other across its sides",
                          'use walls = "dissipative" or "elastic", or init_velocity = "random"')
-    _number("disks.init_speed", d.init_speed, positive=True)
-    seed = _integer("disks.seed", d.seed)
+    check_number("disks.init_speed", d.init_speed, positive=True)
+    seed = check_integer("disks.seed", d.seed)
     if not 1 <= seed <= SEED_MAX:
         raise SceneError("disks.seed", seed, f"is outside LAMMPS's seed range 1..{SEED_MAX}",
                          "pick a seed in that range")
@@ -637,10 +699,10 @@ def validate(scene: Scene) -> None:
     if d.N is None and d.C is None:
         raise SceneError("disks.N", None, "is missing, and so is C", "give N (number of disks) or C (packing fraction)")
     if d.N is not None:
-        _integer("disks.N", d.N, minimum=1)
+        check_integer("disks.N", d.N, minimum=1)
     step = math.pi * R**2 / b.area
     if d.C is not None:
-        C = _number("disks.C", d.C, positive=True)
+        C = check_number("disks.C", d.C, positive=True)
         if d.N is None and round(C / step) < 1:
             raise SceneError("disks.C", d.C, f"gives fewer than one disk in this {b.lx:g} x {b.ly:g} box",
                              "raise C or enlarge the box")
@@ -658,13 +720,13 @@ def validate(scene: Scene) -> None:
                        periodic=b.periodic)
 
     # contact
-    Y = _number("contact.Y", c.Y, positive=True, maximum=_MAXIMA["contact.Y"])
+    Y = check_number("contact.Y", c.Y, positive=True, maximum=_MAXIMA["contact.Y"])
     if c.gamma is None and (c.gamma_n is None or c.gamma_s is None):
         raise SceneError("contact.gamma", None, "is missing", "give gamma, or both gamma_n and gamma_s")
     for key in ("gamma", "gamma_n", "gamma_s"):
         val = getattr(c, key)
         if val is not None:
-            _number(f"contact.{key}", val, nonneg=True)
+            check_number(f"contact.{key}", val, nonneg=True)
     _flag("contact.allow_overdamped", c.allow_overdamped)
     gcrit = math.sqrt(2.0 * Y)
     if c.gn >= gcrit and not c.allow_overdamped:
@@ -675,24 +737,24 @@ def validate(scene: Scene) -> None:
         )
 
     # drive
-    _number("drive.a", dr.a, nonneg=True)
+    check_number("drive.a", dr.a, nonneg=True)
     _choice("drive.driver", dr.driver, DRIVERS)
-    _number("drive.vmin", dr.vmin, nonneg=True)
+    check_number("drive.vmin", dr.vmin, nonneg=True)
     _choice("drive.rest", dr.rest, REST_MODES)
     if dr.driver == "propel_self" and dr.vmin != Drive.vmin:
         raise SceneError("drive.vmin", dr.vmin, "is fixed at 1e-7 by fix propel/self (|v|^2 <= 1e-14 gets no force)",
                          'drop vmin, or use driver = "selfprop"')
-    _number("drive.noise", dr.noise, nonneg=True)
+    check_number("drive.noise", dr.noise, nonneg=True)
     if dr.noise > 0 and dr.driver != "selfprop":
         raise SceneError("drive.noise", dr.noise, f"is only implemented by driver = 'selfprop', not {dr.driver!r}",
                          'use driver = "selfprop" or noise = 0')
-    _number("drive.density_c_star", dr.density_c_star, nonneg=True)
-    _number("drive.density_rc", dr.density_rc, positive=True)
+    check_number("drive.density_c_star", dr.density_c_star, nonneg=True)
+    check_number("drive.density_rc", dr.density_rc, positive=True)
     if dr.density_c_star > 0 and dr.driver != "selfprop":
         raise SceneError("drive.density_c_star", dr.density_c_star,
                          f"is only implemented by driver = 'selfprop', not {dr.driver!r}",
                          'use driver = "selfprop" or density_c_star = 0')
-    _integer("drive.density_every", dr.density_every, minimum=1)
+    check_integer("drive.density_every", dr.density_every, minimum=1)
     if dr.density_c_star > 0 and dr.density_rc <= 2.0 * d.R:
         raise SceneError("drive.density_rc", dr.density_rc,
                          f"counts no neighbour: disk centres are at least 2R = {2.0 * d.R:g} apart",
@@ -728,24 +790,24 @@ def validate(scene: Scene) -> None:
             f'use dt <= {GEAR3_MAX_DAMPING_STEP / (2 * g_max):.4g}, or integrator = "verlet" '
             f"(stable up to 2*gamma*dt = {MAX_DAMPING_STEP})",
         )
-    _number("run.t_equil", r.t_equil, nonneg=True)
-    _number("run.t_measure", r.t_measure, nonneg=True)
+    check_number("run.t_equil", r.t_equil, nonneg=True)
+    check_number("run.t_measure", r.t_measure, nonneg=True)
     if r.t_equil + r.t_measure <= 0:
         raise SceneError("run.t_measure", r.t_measure, "leaves nothing to run", "give t_equil + t_measure > 0")
-    _integer("run.thermo_every", r.thermo_every, minimum=1)
-    _integer("run.sample_every", r.sample_every, minimum=1)
+    check_integer("run.thermo_every", r.thermo_every, minimum=1)
+    check_integer("run.sample_every", r.sample_every, minimum=1)
     if r.thermo_every % r.sample_every:
         raise SceneError("run.sample_every", r.sample_every,
                          f"does not divide thermo_every = {r.thermo_every}", "pick a divisor of thermo_every")
     _choice("run.integrator", r.integrator, INTEGRATORS)
-    ov = _number("run.overlap_limit", r.overlap_limit, positive=True)
+    ov = check_number("run.overlap_limit", r.overlap_limit, positive=True)
     if ov >= 1.0:
         raise SceneError("run.overlap_limit", ov, "must be below 1 (an overlap of R puts a centre on the rim)",
                          "use e.g. 0.5")
 
     # output
-    _integer("output.dump_every", o.dump_every, minimum=0)
-    _integer("output.restart_every", o.restart_every, minimum=0)
+    check_integer("output.dump_every", o.dump_every, minimum=0)
+    check_integer("output.restart_every", o.restart_every, minimum=0)
     if o.restart_every and o.restart_every % r.thermo_every:
         # a run resumed from a restart file starts a new power average there
         near = r.thermo_every * max(1, round(o.restart_every / r.thermo_every))

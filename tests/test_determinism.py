@@ -25,7 +25,8 @@ from selfprop.provenance import run_code_hash as code_hash
 from selfprop.provenance import scene_identity
 from selfprop.scene import scene_from_dict
 from selfprop.workflows.runs import run_scene
-from selfprop.workflows.sweep import run_sweep, sweep_from_dict
+from selfprop.workflows.spec import sweep_from_dict
+from selfprop.workflows.sweep import run_sweep
 
 BIN = Path(sys.executable).parent
 

@@ -14,8 +14,10 @@ import pytest
 
 from selfprop.guards import preflight
 from selfprop.scene import Scene, load_scene
+from selfprop.workflows.chain import build_chains
 from selfprop.workflows.runs import run_scene
-from selfprop.workflows.sweep import SweepSpec, build_chains, load_sweep, run_sweep
+from selfprop.workflows.spec import SweepSpec, load_sweep
+from selfprop.workflows.sweep import run_sweep
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 FILES = sorted(p.name for p in EXAMPLES.glob("*.toml"))

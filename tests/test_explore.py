@@ -13,8 +13,8 @@ import pytest
 
 from selfprop.cli import main as cli_main
 from selfprop.workflows.batch import Job, run_scenes
+from selfprop.workflows.spec import load_sweep
 from selfprop.workflows.studies import explore as ex
-from selfprop.workflows.sweep import load_sweep
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -23,7 +23,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
                                              ("noise-shift", "noise-shift.toml")])
 def test_the_sweeps_are_the_example_files(which: str, file: str) -> None:
     """A user who runs the example file runs the chains the explorations run."""
-    from selfprop.workflows.sweep import build_chains
+    from selfprop.workflows.chain import build_chains
 
     mine, theirs = ex.sweep_spec(which), load_sweep(EXAMPLES / file)
     assert (mine.grid, mine.values, mine.direction, mine.refine, mine.settle) == (

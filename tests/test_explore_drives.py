@@ -12,8 +12,9 @@ import pandas as pd
 import pytest
 
 from selfprop.analysis.phase import VORTEX_THRESHOLD
+from selfprop.workflows.chain import build_chains
+from selfprop.workflows.spec import load_sweep
 from selfprop.workflows.studies.explore_drives import drive_records, drives_result, main
-from selfprop.workflows.sweep import build_chains, load_sweep
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 LO, HI, W = 0.05, 0.7, 0.4

@@ -20,7 +20,7 @@ import pytest
 
 import selfprop.engine
 import selfprop.simulate
-import selfprop.workflows.sweep
+import selfprop.workflows.refine
 from selfprop import cli
 from selfprop.errors import RunError
 from selfprop.layout import FAILED, SUMMARY
@@ -256,11 +256,11 @@ def forbid_lammps(monkeypatch: pytest.MonkeyPatch) -> Callable[[], None]:
 
 def _forbid(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(subprocess, "Popen", no_lammps)
-    for module in (selfprop.engine, selfprop.simulate, selfprop.workflows.sweep):
+    for module in (selfprop.engine, selfprop.simulate):
         for name in ("open_lammps", "run_lmp", "run_inprocess", "restart_step"):
             if hasattr(module, name):
                 monkeypatch.setattr(module, name, no_lammps)
-    monkeypatch.setattr(selfprop.workflows.sweep, "execute_chains", no_lammps)
+    monkeypatch.setattr(selfprop.workflows.refine, "execute_chains", no_lammps)
 
 
 def materialise(case: Bad, tmp: Path) -> tuple[list[str], str, Path]:

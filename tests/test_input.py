@@ -20,9 +20,9 @@ from selfprop.engine import run_inprocess
 from selfprop.errors import RunError, SceneError
 from selfprop.guards import drive_fix, tripped
 from selfprop.initial import _Grid, grid_cells, make_state, rsa_positions
-from selfprop.resources import BYTES_PER_BIN
-from selfprop.scene import TRIANGULAR_MAX_C, load_scene, scene_from_dict
-from selfprop.workflows.sweep import MAX_CHAIN_STEPS, build_chains, load_sweep, sweep_from_dict
+from selfprop.scene import BYTES_PER_BIN, TRIANGULAR_MAX_C, load_scene, scene_from_dict
+from selfprop.workflows.chain import build_chains
+from selfprop.workflows.spec import MAX_CHAIN_STEPS, load_sweep, sweep_from_dict
 
 SMALL = {"box": {"L": 6.0}, "disks": {"N": 8, "seed": 3}, "contact": {"Y": 2.0e4},
          "run": {"t_equil": 0.0, "t_measure": 0.01, "thermo_every": 10, "sample_every": 5}}
@@ -202,9 +202,9 @@ def test_absurd_numbers_stop_with_one_line_naming_their_key(tmp_path: Path, body
 
 
 def test_memory_is_refused_with_the_number_and_the_fix(monkeypatch: pytest.MonkeyPatch) -> None:
-    import selfprop.resources as resources
+    import selfprop.scene as scene_module
 
-    monkeypatch.setattr(resources, "available_memory", lambda: 2**30)
+    monkeypatch.setattr(scene_module, "available_memory", lambda: 2**30)
     with pytest.raises(SceneError) as exc:
         scene_from_dict(small(box={"L": 2000.0}, disks={"N": 1_000_000, "init": "rsa"}))
     assert exc.value.key == "disks.N"

@@ -25,7 +25,8 @@ from selfprop.engine import run_inprocess
 from selfprop.errors import SceneError
 from selfprop.scene import DUMP_FIELDS, SECTIONS, _fields, scene_from_dict
 from selfprop.simulate import callback_driven, python_drive_callback
-from selfprop.workflows.sweep import build_chains, sweep_from_dict
+from selfprop.workflows.chain import build_chains
+from selfprop.workflows.spec import sweep_from_dict
 
 #: inputs per run of the test, and the seed: the same inputs every time
 N_SCENES = 500

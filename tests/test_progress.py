@@ -16,7 +16,9 @@ import pytest
 
 from selfprop.mapping import to_lammps
 from selfprop.scene import load_scene
-from selfprop.workflows.sweep import ChainResult, SweepProgress, build_chains, sweep_from_dict
+from selfprop.workflows.chain import ChainResult, build_chains
+from selfprop.workflows.executor import SweepProgress
+from selfprop.workflows.spec import sweep_from_dict
 
 SELFPROP = str(Path(sys.executable).parent / "selfprop")
 

@@ -13,8 +13,10 @@ import pytest
 
 from selfprop.analysis.phase import transition
 from selfprop.errors import SceneError
+from selfprop.workflows.chain import ChainResult, build_chains
 from selfprop.workflows.refine import _known_of, crossings, inside, refined_legs, run_refined, settled_by_seeds
-from selfprop.workflows.sweep import ChainResult, build_chains, collect, sweep_from_dict
+from selfprop.workflows.spec import sweep_from_dict
+from selfprop.workflows.sweep import collect
 
 BASE = {
     "box": {"L": 6.0},
@@ -165,7 +167,7 @@ def test_a_settled_leg_ends_and_the_down_leg_starts_from_where_it_ended(tmp_path
     7, so up 9 and 11 and down 9 and 7 are left out, and the down leg continues from up 7;
     it loses the vortex at 3 and is clear at 3 and 1: nothing more to leave out. The
     chain's status owes the 7 steps that run, not 11. Without settle every step runs."""
-    from selfprop.workflows import sweep as sw
+    from selfprop.workflows import chain as sw
     from selfprop.workflows.status import chain_status
 
     def order(direction: str, g: float) -> float:
@@ -200,7 +202,7 @@ def test_a_settled_leg_ends_and_the_down_leg_starts_from_where_it_ended(tmp_path
 
 
 def test_settled_needs_a_crossing_and_clear_steps() -> None:
-    from selfprop.workflows.sweep import settled
+    from selfprop.workflows.chain import settled
 
     def leg(*orders: float) -> list[dict[str, Any]]:
         return [{"order": o, "order_err": 0.02} for o in orders]

@@ -21,6 +21,8 @@ from selfprop.analysis.phase import (
     scaling_law_in_range,
 )
 from selfprop.cli import main
+from selfprop.workflows.chain import build_chains
+from selfprop.workflows.spec import SweepSpec
 from selfprop.workflows.studies.report import (
     floor_sentence,
     hysteresis_sentence,
@@ -39,7 +41,6 @@ from selfprop.workflows.studies.reproduce import (
     refined_steps_max,
     reproduce,
 )
-from selfprop.workflows.sweep import SweepSpec, build_chains
 
 
 def test_plans_cover_the_study(tmp_path: Path) -> None:

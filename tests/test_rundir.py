@@ -23,7 +23,9 @@ from selfprop.mapping import to_lammps
 from selfprop.provenance import run_code_hash, run_sources, scene_identity
 from selfprop.rundir import RunDir
 from selfprop.scene import load_scene, scene_from_dict
-from selfprop.workflows.sweep import build_chains, run_sweep, sweep_from_dict
+from selfprop.workflows.chain import build_chains
+from selfprop.workflows.spec import sweep_from_dict
+from selfprop.workflows.sweep import run_sweep
 
 
 def write_scene(path: Path, gamma: float = 1.0, t_measure: float = 0.3, extra: str = "") -> Path:

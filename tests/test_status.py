@@ -12,8 +12,11 @@ import pytest
 from selfprop import cli
 from selfprop.layout import SUMMARY
 from selfprop.rundir import locked
+from selfprop.workflows.chain import build_chains
+from selfprop.workflows.executor import write_plan
+from selfprop.workflows.spec import sweep_from_dict
 from selfprop.workflows.status import sweep_status
-from selfprop.workflows.sweep import build_chains, run_sweep, sweep_from_dict, write_plan
+from selfprop.workflows.sweep import run_sweep
 
 BASE = {
     "box": {"L": 6.0},
@@ -100,7 +103,8 @@ def test_a_directory_that_is_no_sweep_is_refused(tmp_path: Path, capsys: pytest.
 def test_the_path_of_a_step_collected_beside_its_chains(tmp_path: Path) -> None:
     """The reproduction keeps the chains of all its sweeps in RUNS/chains and collects each
     sweep's table into RUNS/NAME: the path leads from there to the step."""
-    from selfprop.workflows.sweep import ChainResult, collect
+    from selfprop.workflows.chain import ChainResult
+    from selfprop.workflows.sweep import collect
 
     res = ChainResult("c0ffee", {"drive.a": 1.0}, [{"index": 1, "direction": "up", "value": 3.0, "E": 1.0}], 0,
                       directory=str(tmp_path / "runs" / "chains" / "c0ffee"))

@@ -20,7 +20,9 @@ from selfprop.analysis.phase import (
     transition,
 )
 from selfprop.errors import SceneError
-from selfprop.workflows.sweep import build_chains, run_sweep, sweep_from_dict
+from selfprop.workflows.chain import build_chains
+from selfprop.workflows.spec import sweep_from_dict
+from selfprop.workflows.sweep import run_sweep
 
 # small and soft, so each step costs a fraction of a second
 BASE = {

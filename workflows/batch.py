@@ -1,20 +1,20 @@
-"""Independent scenes, each in its own run directory, on a local process pool: the runs of
-the explorations (workflows/studies/explore.py), which are not chains of a continuation."""
+"""Independent scenes, each in its own run directory: the runs of the explorations
+(workflows/studies/explore.py), which are not chains of a continuation. Each is a task of
+the workflows' one executor (selfprop.workflows.executor), as a sweep's chain is."""
 
 from __future__ import annotations
 
-import os
+import functools
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 from selfprop.scene import Scene
 from selfprop.simulate import check_scene
+from selfprop.workflows.chain import OnStep, step_cost
+from selfprop.workflows.executor import default_workers, run_tasks
 from selfprop.workflows.runs import run_scene
-from selfprop.workflows.sweep import _die_with_parent, step_cost
 
 
 @dataclass(frozen=True)
@@ -24,7 +24,7 @@ class Job:
     template_dirs: tuple[Path, ...] = ()
 
 
-def _run_job(job: Job, force: bool) -> dict[str, Any]:
+def _run_job(job: Job, tick: OnStep | None, force: bool) -> dict[str, Any]:
     return run_scene(job.scene, job.directory, template_dirs=list(job.template_dirs) or None, force=force)
 
 
@@ -38,24 +38,14 @@ def run_scenes(jobs: Sequence[Job], *, workers: int | None = None, force: bool =
     for job in jobs:
         check_scene(job.scene, 1, "pick another drive.driver")
     if workers is None:
-        workers = os.cpu_count() or 1
+        workers = default_workers()
     order = sorted(range(len(jobs)), key=lambda i: -step_cost(jobs[i].scene))
     out: dict[int, dict[str, Any]] = {}
-
-    def done(i: int, summary: dict[str, Any]) -> None:
+    task = functools.partial(_run_job, force=force)
+    for k, summary in run_tasks(task, [jobs[i] for i in order], workers=workers):
+        i = order[k]
         out[i] = summary
         if progress is not None:
             progress(f"[{len(out)}/{len(jobs)}] {jobs[i].scene.name}: {summary.get('phase', '?')} "
                      f"({summary.get('wall_time_s', 0.0):.1f} s)")
-
-    if workers <= 1 or len(jobs) <= 1:
-        for i in order:
-            done(i, _run_job(jobs[i], force))
-    else:
-        ctx = get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
-                                 initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
-            futures = {pool.submit(_run_job, jobs[i], force): i for i in order}
-            for f in as_completed(futures):
-                done(futures[f], f.result())
     return [out[i] for i in range(len(jobs))]

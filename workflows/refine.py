@@ -42,7 +42,8 @@ import pandas as pd
 from selfprop.analysis.phase import VORTEX_THRESHOLD, Transition, transition
 from selfprop.provenance import identity
 from selfprop.scene import scene_from_dict, set_dotted
-from selfprop.workflows.sweep import RESTART_NAME, Chain, ChainResult, Step, execute_chains
+from selfprop.workflows.chain import RESTART_NAME, Chain, ChainResult, Step
+from selfprop.workflows.executor import execute_chains
 
 #: values closer than this are one value (the grids are multiples of 2^-k)
 _EPS = 1e-9

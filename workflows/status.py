@@ -19,7 +19,8 @@ from typing import Any
 from selfprop.errors import SceneError
 from selfprop.layout import FAILED, SUMMARY
 from selfprop.rundir import lock_held
-from selfprop.workflows.sweep import CHAIN_RECORD, PLAN
+from selfprop.workflows.chain import CHAIN_RECORD
+from selfprop.workflows.executor import PLAN
 
 STATES = ("done", "reused", "running", "failed", "incomplete", "pending")
 

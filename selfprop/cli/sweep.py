@@ -23,7 +23,9 @@ def _check_scheduler(address: str | None) -> None:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from selfprop.errors import SceneError
     from selfprop.files import writable_dir
-    from selfprop.workflows.sweep import build_chains, load_sweep, run_sweep
+    from selfprop.workflows.chain import build_chains
+    from selfprop.workflows.spec import load_sweep
+    from selfprop.workflows.sweep import run_sweep
 
     if args.np < 1:
         raise SceneError("--np", args.np, "must be >= 1", "give the number of MPI ranks per run")

@@ -34,7 +34,9 @@ import numpy as np
 
 from selfprop.analysis import pipeline
 from selfprop.analysis.dump import iter_frames, scan_dump
+from selfprop.scene import resolve_dt, scene_from_dict
 from selfprop.timing import read_timings
+from selfprop.workflows.runs import run_scene
 
 #: Scenes dump nothing by default; this is the interval the benchmark (and the docs) take as
 #: the default when a dump is wanted: 1000 steps = 0.35 time units at the default dt = tc/20,
@@ -74,7 +76,6 @@ class Measurement:
 
 
 def _scene(N: int, t_measure: float, dump_every: int) -> object:
-    from selfprop.scene import scene_from_dict
 
     L = math.sqrt(N * math.pi * 0.25 / 0.45)
     return scene_from_dict({
@@ -99,8 +100,6 @@ def _best(fn: Callable[[], object], repeat: int) -> float:
 
 
 def measure(N: int, work: Path, *, frames: int = 20, repeat: int = 3, sim_steps: int | None = None) -> Measurement:
-    from selfprop.scene import resolve_dt
-    from selfprop.workflows.runs import run_scene
 
     probe = _scene(N, 1.0, 0)
     dt = resolve_dt(probe)  # type: ignore[arg-type]

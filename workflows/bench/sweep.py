@@ -12,6 +12,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import selfprop.deck as deck_mod
+import selfprop.fix_selfprop as fx
 from selfprop.analysis.summary import summarize
 from selfprop.deck import render_deck
 from selfprop.engine import lmp_command, open_lammps, parse_log, run_env, run_inprocess
@@ -19,17 +21,20 @@ from selfprop.initial import make_state, write_data_file
 from selfprop.layout import LOG_NAME
 from selfprop.mapping import to_lammps
 from selfprop.provenance import provenance
+from selfprop.provenance import run_code_hash as physics_version
 from selfprop.scene import Scene, scene_from_dict
 from selfprop.timing import median, parse_timing
 from selfprop.workflows.bench.common import finish, start
+from selfprop.workflows.chain import RESTART_NAME, Step, build_chains, run_step
+from selfprop.workflows.executor import execute_chains
+from selfprop.workflows.spec import SweepSpec
+from selfprop.workflows.studies.reproduce import base_scene, make_plan
 
 
 def sweep_spec(n_gamma: int, t_equil: float, t_measure: float, grid: dict[str, list[Any]] | None = None) -> Any:
     """Chains of the quick reproduction's kind: its base scene (L = 15, C = 0.45) and its
     gamma grid (first n_gamma values, up then down), 4 chains (2 a x 2 seeds) so that
     2 workers share the work evenly."""
-    from selfprop.workflows.studies.reproduce import base_scene, make_plan
-    from selfprop.workflows.sweep import SweepSpec
 
     gammas = make_plan("quick").gammas[:n_gamma]
     base = base_scene(t_equil=t_equil, t_measure=t_measure)
@@ -51,9 +56,6 @@ def run_overhead(workdir: Path, *, n: int = 400, steps: int = 10_000, repeats: i
     """What a sweep step costs besides its LAMMPS loop, for an n-disk, steps-step run (in
     process, as the sweep runs one-rank steps), fresh and continued from a restart; and
     the pieces of that cost, each timed alone."""
-    from selfprop.provenance import run_code_hash as physics_version
-    from selfprop.workflows.studies.reproduce import base_scene
-    from selfprop.workflows.sweep import RESTART_NAME, Step, run_step
 
     root = workdir / "overhead"
     d = base_scene(t_equil=0.0)
@@ -162,7 +164,6 @@ def _lmp_binary() -> Path:
 
 
 def _binary_env() -> dict[str, str]:
-    import selfprop.fix_selfprop as fx
 
     env = run_env()
     libs = [f for f in metadata.files("mpich") or [] if str(f).endswith("libmpi.so.12")]
@@ -179,7 +180,6 @@ def _render_cached(scene: Scene, params: Any, repeats: int) -> float:
     selfprop.deck.environment for the duration of this timing only."""
     import functools
 
-    import selfprop.deck as deck_mod
 
     original = deck_mod.environment
     cached = functools.lru_cache(maxsize=8)(lambda dirs: original(list(dirs) if dirs else None))
@@ -199,7 +199,6 @@ def _throughput(workdir: Path, make_chains: Callable[[Path], list[Any]], workers
                 repeats: int) -> list[dict[str, Any]]:
     """Wall time of execute_chains with each worker count (interleaved, the order reversed
     every other repetition) and the LAMMPS loop time inside, one row per worker count."""
-    from selfprop.workflows.sweep import execute_chains
 
     walls: dict[int, list[float]] = {w: [] for w in workers}
     loops: dict[int, list[float]] = {w: [] for w in workers}
@@ -247,8 +246,6 @@ QUICK_SAMPLE = ("hysteresis", "state", "stiffness")
 
 def quick_sample_chains(root: Path, sweeps: Sequence[str] = QUICK_SAMPLE) -> list[Any]:
     """The unique chains of the named sweeps of the quick reproduction, under root."""
-    from selfprop.workflows.studies.reproduce import make_plan
-    from selfprop.workflows.sweep import build_chains
 
     plan = make_plan("quick")
     chains = [c for name in sweeps for c in build_chains(plan.sweeps[name], root / name)]
@@ -263,7 +260,6 @@ def bench_sweep(workdir: Path, *, workers: Sequence[int] = (1, 2), repeats: int 
     :func:`sweep_spec`: the pool's fixed cost shows) and of a sample of the quick
     reproduction itself (``quick_sweeps``; none: skipped); the per-run overhead against
     a 400-disk, 10^4-step run (:func:`run_overhead`)."""
-    from selfprop.workflows.sweep import build_chains
 
     res = start("sweep")
     spec = sweep_spec(n_gamma, t_equil, t_measure, grid)

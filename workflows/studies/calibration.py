@@ -27,6 +27,8 @@ from scipy.signal import lfilter
 
 from selfprop.analysis.stats import autocorrelation, integrated_autocorr_time, mean_with_error
 from selfprop.analysis.verdict import drift_warning, sampling_warning
+from selfprop.scene import scene_from_dict
+from selfprop.workflows.runs import run_scene
 
 
 def ar1_bias(taus: Sequence[float] = (2.0, 5.0, 20.0), ratios: Sequence[float] = (5, 10, 20, 30, 50, 100, 200, 400),
@@ -91,8 +93,6 @@ def thermo_bias(series: dict[str, np.ndarray], ratios: Sequence[float] = (5, 10,
 
 def run_summaries(scene: dict[str, Any], seeds: Sequence[int], out: Path) -> list[dict[str, Any]]:
     """``selfprop run`` of one scene at each seed (one LAMMPS process at a time)."""
-    from selfprop.scene import scene_from_dict
-    from selfprop.workflows.runs import run_scene
 
     rows = []
     for s in seeds:
@@ -135,8 +135,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args[0] if args else "calibration")
     out.mkdir(parents=True, exist_ok=True)
     ar1_bias().to_csv(out / "ar1_bias.csv", index=False)
-    from selfprop.scene import scene_from_dict
-    from selfprop.workflows.runs import run_scene
 
     with tempfile.TemporaryDirectory() as tmp:
         tables = []

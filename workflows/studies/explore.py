@@ -38,11 +38,20 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from selfprop.analysis.dump import iter_frames
+from selfprop.analysis.pipeline import analyze
+from selfprop.errors import RunError, SceneError
 from selfprop.files import write_json, write_text
+from selfprop.provenance import run_code_hash as code_hash
+from selfprop.rundir import locked
 from selfprop.scene import Scene, resolve_dt, scene_from_dict, set_dotted
 from selfprop.workflows.batch import Job, run_scenes
+from selfprop.workflows.spec import sweep_from_dict
+from selfprop.workflows.studies import explore_density_every as ede
 from selfprop.workflows.studies.explore_density_every import COMMON_SCENE
-from selfprop.workflows.studies.explore_rectangle import seed_mean
+from selfprop.workflows.studies.explore_drives import write_drives
+from selfprop.workflows.studies.explore_rectangle import run_exploration, seed_mean
+from selfprop.workflows.sweep import run_sweep
 
 Progress = Callable[[str], None] | None
 
@@ -149,7 +158,6 @@ def vortex_fractions(frames: pd.DataFrame, t_start: float) -> dict[str, Any]:
 
 
 def rectangles(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-    from selfprop.analysis.pipeline import analyze
 
     keys = [(aspect, seed) for aspect in (1, 2, 3) for seed in SEEDS]
     scenes = [scene(f"rect{a}-s{s}", {"box.Lx": 15.0 * a, "box.Ly": 15.0, "disks.seed": s,
@@ -199,7 +207,6 @@ def stream_measures(frames: Sequence[Any], dt_step: float, t_fit: float = 10.0) 
 
 
 def periodic(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-    from selfprop.analysis.dump import iter_frames
 
     scenes = [scene(f"periodic-s{s}", {"box.walls": "periodic", "disks.seed": s, "output.dump_every": DUMP_EVERY},
                     run={"t_equil": 10.0, "t_measure": 40.0}) for s in SEEDS]
@@ -273,14 +280,11 @@ def density(out: Path, workers: int | None, force: bool, progress: Progress) -> 
 
 # ----------------------------------------------------- sections 3.1, 3.2, 4.1
 def sweep_spec(which: str) -> Any:
-    from selfprop.workflows.sweep import sweep_from_dict
 
     return sweep_from_dict({**copy.deepcopy(SWEEPS[which]), "base": copy.deepcopy(COMMON_SCENE)})
 
 
 def drives(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-    from selfprop.workflows.studies.explore_drives import write_drives
-    from selfprop.workflows.sweep import run_sweep
 
     tables = {}
     for which in SWEEPS:
@@ -288,7 +292,6 @@ def drives(out: Path, workers: int | None, force: bool, progress: Progress) -> d
         # a step of other code is rerun in place, so a sweep has nothing that force would replace
         res = run_sweep(sweep_spec(which), out / which, force=False, workers=workers, progress=progress is not None)
         if res.failures:  # the chains that ran are kept; a rerun resumes them
-            from selfprop.errors import RunError
 
             f = res.failures[0]
             raise RunError(f"sweep {which}: {len(res.failures)} chain(s) failed, the first with: {f.failure}",
@@ -308,7 +311,6 @@ def drives(out: Path, workers: int | None, force: bool, progress: Progress) -> d
 
 # -------------------------------------------------------------- sections 5.1, 6
 def density_every(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-    from selfprop.workflows.studies import explore_density_every as ede
 
     rows = ede.run_all(out, [1, 50, 100, 200], range(1, 9), force=force, workers=workers, progress=progress)
     records = ede.table(rows)
@@ -316,7 +318,6 @@ def density_every(out: Path, workers: int | None, force: bool, progress: Progres
 
 
 def two_vortices(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-    from selfprop.workflows.studies.explore_rectangle import run_exploration
 
     result = run_exploration(out, progress=progress, force=force, workers=workers)
     # run_exploration writes results.json and results.md itself
@@ -337,9 +338,6 @@ def explore(out: str | Path, sections: Sequence[str] = SECTIONS, *, workers: int
     made of several calls says so."""
     import json
 
-    from selfprop.errors import SceneError
-    from selfprop.provenance import run_code_hash as code_hash
-    from selfprop.rundir import locked
 
     # checked before the output directory is made (the lock creates it)
     unknown = [s for s in sections if s not in RUNNERS]

@@ -27,6 +27,7 @@ import numpy as np
 
 from selfprop.files import write_json, write_text
 from selfprop.scene import scene_from_dict
+from selfprop.workflows.batch import Job, run_scenes
 
 #: examples/drives-scene.toml, the common scene (a test keeps the two the same)
 COMMON_SCENE: dict[str, Any] = {
@@ -73,7 +74,6 @@ def run_all(directory: Path, every: Sequence[int], seeds: Sequence[int], *, t_eq
             t_measure: float = 40.0, force: bool = False, workers: int | None = 1,
             progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """Every run (``workers`` at a time; None: one per core), one row each."""
-    from selfprop.workflows.batch import Job, run_scenes
 
     templates = directory / "templates"
     templates.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from selfprop.analysis.figures import save
 from selfprop.analysis.phase import VORTEX_THRESHOLD, add_phases, bound_text, ensemble_transitions
+from selfprop.analysis.study_figures import STYLE
+from selfprop.errors import SceneError
 from selfprop.files import write_json, write_text
 
 #: the sweep directories under DIR and the grid column of the drive each varies
@@ -72,7 +75,6 @@ def drive_records(table: pd.DataFrame, column: str, threshold: float = VORTEX_TH
 
 def read_table(directory: Path) -> pd.DataFrame:
     """A sweep's ``sweep.parquet``; a missing one is a one-line error naming the fix."""
-    from selfprop.errors import SceneError
 
     path = directory / "sweep.parquet"
     if not path.is_file():
@@ -237,8 +239,6 @@ def write_drives(root: Path, noise: pd.DataFrame, density: pd.DataFrame,
                  formats: Sequence[str] = (".png", ".pdf")) -> dict[str, Any]:
     """drives.json, drives.md and the figures drives.EXT (and, given the noise sweeps at other
     packing fractions, keyed by C, noise-shift.EXT and the table's shift section)."""
-    from selfprop.analysis.figures import save
-    from selfprop.analysis.study_figures import STYLE
 
     result = drives_result(noise, density)
     text = drives_table(result)
@@ -259,7 +259,6 @@ def write_drives(root: Path, noise: pd.DataFrame, density: pd.DataFrame,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from selfprop.errors import SceneError
 
     p = argparse.ArgumentParser(prog="python -m selfprop.workflows.studies.explore_drives", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -39,7 +39,18 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from selfprop.analysis import observables as ob
+from selfprop.analysis.dump import read_frame
+from selfprop.analysis.figures import STYLE, save, snapshot
+from selfprop.analysis.pipeline import analyze, grid_shape
+from selfprop.analysis.stats import mean_with_error
+from selfprop.analysis.steady import ORDER_THRESHOLD, measurement_start
+from selfprop.analysis.verdict import exclusion_note, judge_table
+from selfprop.analysis.vortices import find_vortices
+from selfprop.errors import SceneError
+from selfprop.files import writable_dir as _writable_dir
 from selfprop.scene import Scene, scene_from_dict
+from selfprop.workflows.batch import Job, run_scenes
 
 #: the common scene of docs/explorations.md, with the prepared two-vortex state
 LY = 15.0
@@ -94,7 +105,6 @@ def running_median(t: np.ndarray, x: np.ndarray, hold: float = HOLD) -> np.ndarr
 
 def merge_times(frames: pd.DataFrame, thermo: pd.DataFrame) -> tuple[float | None, float | None]:
     """(t_count, t_order) of one run (module docstring)."""
-    from selfprop.analysis.steady import ORDER_THRESHOLD
 
     tf = frames["time"].to_numpy(float)
     t_count = since_last_failure(tf, running_median(tf, frames["n_vortices"].to_numpy(float)) == 1)
@@ -105,8 +115,6 @@ def merge_times(frames: pd.DataFrame, thermo: pd.DataFrame) -> tuple[float | Non
 
 def window(thermo: pd.DataFrame, lo: float, hi: float, scene: Scene) -> dict[str, Any]:
     """En over the thermo rows in [lo, hi], its error and the window's verdict."""
-    from selfprop.analysis.stats import mean_with_error
-    from selfprop.analysis.verdict import judge_table
 
     w = thermo[(thermo["time"] >= lo) & (thermo["time"] <= hi)]
     out: dict[str, Any] = {"t_from": lo, "t_to": hi, "n_samples": len(w)}
@@ -122,7 +130,6 @@ def window(thermo: pd.DataFrame, lo: float, hi: float, scene: Scene) -> dict[str
 
 def measure(scene: Scene, run_dir: Path, frames: pd.DataFrame) -> dict[str, Any]:
     """The numbers of one run (module docstring)."""
-    from selfprop.analysis.steady import measurement_start
 
     thermo = pd.read_parquet(run_dir / "thermo.parquet")
     t_end = float(thermo["time"].iloc[-1])
@@ -161,8 +168,6 @@ def _frames_figure(per_aspect: dict[float, list[tuple[pd.DataFrame, pd.DataFrame
     import matplotlib
     from matplotlib.figure import Figure  # a figure of its own: the caller's backend is left alone
 
-    from selfprop.analysis.figures import STYLE, save
-    from selfprop.analysis.steady import ORDER_THRESHOLD
 
     aspects = sorted(per_aspect)
     with matplotlib.rc_context(STYLE):
@@ -191,11 +196,6 @@ def _frames_figure(per_aspect: dict[float, list[tuple[pd.DataFrame, pd.DataFrame
 
 def _snapshots(scene: Scene, run_dir: Path, frames: pd.DataFrame, times: dict[str, float], out: Path) -> list[Path]:
     """Snapshots of the frames nearest the given times, their vortices marked."""
-    from selfprop.analysis import observables as ob
-    from selfprop.analysis.dump import read_frame
-    from selfprop.analysis.figures import snapshot
-    from selfprop.analysis.pipeline import grid_shape
-    from selfprop.analysis.vortices import find_vortices
 
     files = []
     tf = frames["time"].to_numpy(float)
@@ -214,7 +214,6 @@ def window_mean(windows: Sequence[dict[str, Any] | None]) -> dict[str, Any]:
     """:func:`seed_mean` of the windows' En over the steady windows only, and which were left
     out and why (analysis/phase.py's convention); over every window, with ``steady_only``
     false, where none is steady."""
-    from selfprop.analysis.verdict import exclusion_note
 
     known = [w for w in windows if w is not None and w["En"] is not None]
     steady = [w for w in known if w["steady"]]
@@ -273,8 +272,6 @@ def run_exploration(out: str | Path, aspects: Sequence[float] = (1, 2, 3), seeds
     """Run (or reuse) every run, ``workers`` at a time (None: one per core), analyse them
     and write DIR/results.json, results.md and figures; ``force`` replaces run directories
     that hold another run (selfprop/rundir.py)."""
-    from selfprop.analysis.pipeline import analyze
-    from selfprop.workflows.batch import Job, run_scenes
 
     out = Path(out)
     scenes = [scene_for(a, s, t_end) for a in aspects for s in seeds]  # every scene validated first
@@ -315,8 +312,6 @@ def run_exploration(out: str | Path, aspects: Sequence[float] = (1, 2, 3), seeds
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from selfprop.errors import SceneError
-    from selfprop.files import writable_dir as _writable_dir
 
     p = argparse.ArgumentParser(prog="python -m selfprop.workflows.studies.explore_rectangle", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -35,6 +35,7 @@ import numpy as np
 import pandas as pd
 
 from selfprop.analysis.figures import FORMATS
+from selfprop.analysis.movie import write_movie
 from selfprop.analysis.phase import (
     STATE_EQUATION_ERR_FLOOR,
     VORTEX_THRESHOLD,
@@ -65,9 +66,11 @@ from selfprop.mapping import to_lammps
 from selfprop.provenance import provenance
 from selfprop.provenance import run_code_hash as physics_version
 from selfprop.scene import DEFAULT_DT_FRACTION
+from selfprop.workflows.chain import Chain, ChainResult, build_chains
 from selfprop.workflows.refine import run_refined
+from selfprop.workflows.spec import SweepSpec
 from selfprop.workflows.studies.report import report_markdown, trends
-from selfprop.workflows.sweep import Chain, ChainResult, SweepSpec, build_chains, collect
+from selfprop.workflows.sweep import collect
 
 Y_DEFAULT = 1.0e5
 #: ``selfprop reproduce --movie``: the fig5 run (gamma = 5) as an animation
@@ -407,7 +410,6 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
                     rf"N = {int(r['N'])}, L = {r['L']:g}, a = {r['a']:g}, $\gamma$ = {gamma:g}: {r['phase']} "
                     rf"($|\langle\Phi\rangle|$ = {abs(r['order']):.2f})", formats=plan.formats)
                 if movie and fig == "fig5":
-                    from selfprop.analysis.movie import write_movie
 
                     # the vortex forming from the random start; remade with the figures on every call
                     report["movie"] = str(write_movie(d / "dump.lammpstrj", out / MOVIE_NAME, force=True).path)

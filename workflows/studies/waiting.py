@@ -39,12 +39,16 @@ from selfprop.analysis.phase import Transition, add_phases, ensemble_transitions
 from selfprop.analysis.seeds import aggregate
 from selfprop.analysis.study_figures import _grid, _save, _style, styled
 from selfprop.errors import SceneError
+from selfprop.files import writable_dir as _writable_dir
 from selfprop.files import write_json
 from selfprop.mapping import to_lammps
 from selfprop.scene import scene_from_dict
+from selfprop.workflows.chain import build_chains
 from selfprop.workflows.refine import run_refined
-from selfprop.workflows.studies.reproduce import base_scene, refined_steps_max
-from selfprop.workflows.sweep import SweepSpec, build_chains, collect
+from selfprop.workflows.spec import SweepSpec
+from selfprop.workflows.studies.reproduce import base_scene, estimate_cost, refined_steps_max
+from selfprop.workflows.studies.reproduce import make_plan as reproduction_plan
+from selfprop.workflows.sweep import collect
 
 #: step durations t_step (time units); t_equil is EQUIL_FRACTION of each, the rest measured
 DURATIONS = (10.0, 30.0, 100.0, 300.0)
@@ -211,8 +215,6 @@ def protocol_cost(t_step: float, rate: float) -> dict[str, Any]:
     """What the quick and the full reproduction would cost with every gamma sweep at this
     step duration (``reproduce.estimate_cost``: disk-steps counted, the refinement at its
     most), and the LAMMPS seconds at ``rate`` disk-steps per second and core."""
-    from selfprop.workflows.studies.reproduce import estimate_cost
-    from selfprop.workflows.studies.reproduce import make_plan as reproduction_plan
 
     t_equil = round(t_step * EQUIL_FRACTION, 9)
     out: dict[str, Any] = {"t_step": t_step, "rate_disk_steps_per_s": rate}
@@ -373,7 +375,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="no runs: waiting.json and the figure from the sweep tables of an earlier run in DIR")
     args = p.parse_args(argv)
     try:
-        from selfprop.files import writable_dir as _writable_dir
 
         if args.seeds < 1 or args.workers < 1:
             bad = "--seeds" if args.seeds < 1 else "--workers"
