@@ -449,7 +449,6 @@ def load_thermo(path: Path, over: Overrides) -> pd.DataFrame:
         elif kind == "csv":
             df = pd.read_csv(path)
         else:
-
             try:
                 df = parse_log(path)
             except RunError:

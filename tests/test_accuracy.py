@@ -13,21 +13,11 @@ from selfprop import mapping
 from selfprop.cli import main
 from selfprop.initial import make_state
 from selfprop.scene import tc_undamped
-from selfprop.workflows.studies.accuracy import (
-    FULL,
-    QUICK,
-    QUICK_STIFFNESS,
-    StatePoint,
-    balance_residual,
-    bias_bound,
-    collision_scene,
-    compare_to_reference,
-    dt_rule,
-    hard_disk_fit,
-    paired_bias,
-    run_stiffness,
-    run_study,
-)
+from selfprop.workflows.studies.accuracy import dt_rule, run_study
+from selfprop.workflows.studies.accuracy_config import FULL, QUICK, StatePoint
+from selfprop.workflows.studies.collisions import collision_scene
+from selfprop.workflows.studies.steady_states import balance_residual, bias_bound, compare_to_reference, paired_bias
+from selfprop.workflows.studies.stiffness import QUICK_STIFFNESS, hard_disk_fit, run_stiffness
 
 
 # ------------------------------------------------------------ hand-built cases

@@ -38,8 +38,3 @@ def test_runs_carry_the_mean_factor(tmp_path: Path) -> None:
         (p, k, s) for p in ede.PHASES for k in (1, 50) for s in (1, 2)]
     assert all(0.2 < r["f_mean"] < 0.9 and r["E"] > 0 for r in rows)
     assert (tmp_path / "gas-K50-s2" / "fmean.txt").is_file()
-
-
-def test_bad_arguments_exit_2(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    assert ede.main([str(tmp_path), "--seeds", "1"]) == 2
-    assert "--seeds 1" in capsys.readouterr().err

@@ -14,7 +14,7 @@ import pytest
 from selfprop.analysis.phase import VORTEX_THRESHOLD
 from selfprop.workflows.chain import build_chains
 from selfprop.workflows.spec import load_sweep
-from selfprop.workflows.studies.explore_drives import drive_records, drives_result, main
+from selfprop.workflows.studies.explore_drives import drive_records, drives_result, write_drives
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 LO, HI, W = 0.05, 0.7, 0.4
@@ -90,21 +90,12 @@ def test_result_takes_the_density_reference_from_the_noise_sweep(tmp_path: Path)
     assert up["z"] == pytest.approx(up["shift"] / up["shift_err"])
     # both legs at D_r = 0.03 are bounds: no shift is computed from them
     assert res["shifts"]["noise"] == []
-    for sub, table in (("noise", noise), ("density", density)):
-        (tmp_path / sub).mkdir()
-        table.to_parquet(tmp_path / sub / "sweep.parquet")
-    assert main([str(tmp_path)]) == 0
+    write_drives(tmp_path, noise, density)
     data = json.loads((tmp_path / "drives.json").read_text())
     assert data["noise"][2]["bound"] == "above"
     assert (tmp_path / "drives.png").stat().st_size > 0
     md = (tmp_path / "drives.md").read_text()
     assert "| 0.03 | up | > 11 (bound; 2 found: " in md and "| off | up |" in md
-
-
-def test_missing_sweep_is_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main([str(tmp_path)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "sweep.parquet" in err and "selfprop sweep examples/noise-gamma-c.toml" in err
 
 
 @pytest.mark.parametrize("name, axis, values", [("noise-gamma-c.toml", "drive.noise", [0.0, 0.01, 0.03]),

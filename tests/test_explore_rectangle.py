@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from selfprop.errors import SceneError
 from selfprop.workflows.studies.explore_rectangle import (
-    main,
     merge_times,
+    run_exploration,
     scene_for,
     seed_mean,
     since_last_failure,
@@ -73,16 +76,15 @@ def test_window_mean_uses_the_steady_windows_and_says_what_it_left_out() -> None
     assert (m["mean"], m["steady_only"], m["excluded"]) == (45.0, False, "")
 
 
-@pytest.mark.parametrize(("args", "named"), [
-    (["--aspects", "0"], "--aspects = 0.0"),
-    (["--t-end", "nan"], "--t-end = nan"),
-    (["--seeds", "0"], "disks.seed = 0"),
+@pytest.mark.parametrize(("kwargs", "named"), [
+    ({"aspects": [0.0]}, "aspects = 0.0"),
+    ({"t_end": math.nan}, "t_end = nan"),
+    ({"seeds": [0]}, "disks.seed = 0"),
 ])
-def test_bad_input_is_one_line_and_exit_2_before_any_run(args: list[str], named: str, tmp_path: Path,
-                                                         capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["-o", str(tmp_path / "out"), *args]) == 2
-    err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and named in err
+def test_bad_input_is_refused_before_any_run(kwargs: dict[str, Any], named: str, tmp_path: Path) -> None:
+    with pytest.raises(SceneError) as exc:
+        run_exploration(tmp_path / "out", **kwargs)
+    assert str(exc.value).startswith(named) and "\n" not in str(exc.value)
     assert not (tmp_path / "out").exists()
 
 

@@ -14,7 +14,8 @@ import pytest
 from selfprop.deck import render_deck, write_deck
 from selfprop.engine import open_lammps, run_lmp
 from selfprop.scene import Scene, scene_from_dict, tc_undamped
-from selfprop.workflows.studies.accuracy import FULL, measure_collisions
+from selfprop.workflows.studies.accuracy_config import FULL
+from selfprop.workflows.studies.collisions import measure_collisions
 
 Array = np.ndarray
 

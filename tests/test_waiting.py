@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from selfprop import cli
 from selfprop.analysis.phase import Transition
 from selfprop.errors import SceneError
 from selfprop.workflows.studies import waiting
@@ -92,7 +93,9 @@ def test_output_dir_with_foreign_files_is_refused(tmp_path: Path) -> None:
     with pytest.raises(SceneError, match=r"notes\.txt"):
         waiting.check_output(tmp_path, force=False)
     waiting.check_output(tmp_path, force=True)
-    assert waiting.main(["-o", str(tmp_path), "--durations", "10,-1"]) == 2
+    with pytest.raises(SceneError, match=r"--durations = '10,-1': must be step durations > 0"):
+        waiting.parse_durations("10,-1")
+    assert cli.main(["waiting", "-o", str(tmp_path), "--durations", "10,-1"]) == 2
 
 
 def test_tiny_run_writes_the_json_and_the_figure(tmp_path: Path) -> None:

@@ -343,6 +343,7 @@ def _extensions() -> list[Callable[[Any], None]]:
         "selfprop.cli.accuracy",
         "selfprop.cli.bench",
         "selfprop.cli.explore",
+        "selfprop.cli.studies",
         "selfprop.cli.movie",
     ):
         try:

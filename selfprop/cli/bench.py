@@ -57,7 +57,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def register(sub: Any) -> None:
     from selfprop.workflows.bench import NAMES
 
-    b = sub.add_parser("bench", help="benchmarks: drivers, scaling, mpi, sweep, rsa, tuning (figures, not tests)")
+    b = sub.add_parser("bench", help="benchmarks: drivers, scaling, mpi, sweep, rsa, tuning, analysis "
+                                     "(figures, not tests)")
     b.add_argument("name", nargs="?", choices=NAMES, default=None, help="one benchmark (default: all)")
     b.add_argument("--quick", action="store_true", help="tiny sizes, one repetition: a smoke run of about a minute")
     b.add_argument("--large", action="store_true",

@@ -1,6 +1,6 @@
 """Benchmarks (issue 6): the drive fix, the engine at scale, MPI, sweep throughput, RSA,
-and the tuning of the deck's neighbour, sorting, thermo and /omp settings; one module
-each, run by :mod:`.suite` and printed by :mod:`.report`.
+the tuning of the deck's neighbour, sorting, thermo and /omp settings, and the analysis of
+dumps against the simulation that wrote them; one module each, run by :mod:`.suite` and printed by :mod:`.report`.
 
 Benchmarks print figures; they are not tests and assert nothing about speed.
 docs/benchmarks.md records the figures and the machine they ran on.
@@ -27,4 +27,4 @@ How the numbers are taken, and why (:mod:`selfprop.timing` has the helpers):
   neighbour rebuilds happen as often as in production runs and not as in a cold start.
 """
 
-NAMES = ("drivers", "scaling", "mpi", "sweep", "rsa", "tuning")
+NAMES = ("drivers", "scaling", "mpi", "sweep", "rsa", "tuning", "analysis")

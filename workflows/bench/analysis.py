@@ -1,10 +1,10 @@
-"""What the dump path of ``selfprop analyze`` costs, next to the simulation that wrote the dump.
+"""7. What the dump path of ``selfprop analyze`` costs, next to the simulation that wrote the dump.
 
-``python -m selfprop.workflows.bench.analysis`` runs, for N = 400 and N = 20 000 disks
+``selfprop bench analysis`` runs, for N = 400 and N = 20 000 disks
 (C = 0.45, the study's gas), a short selfprop simulation that dumps frames, and prints:
 
 * frames/s of the scan, of each reader engine (columnar, MDAnalysis) and of the full
-  per-frame analysis (read + every observable), best of ``--repeat`` passes;
+  per-frame analysis (read + every observable), best of ``--repeats`` passes;
 * the simulation's cost per step (LAMMPS's own "Loop time" times its "% CPU use", of a
   run without a dump);
 
@@ -20,15 +20,12 @@ No test times anything; the measured figures live in docs/benchmarks-analysis.md
 
 from __future__ import annotations
 
-import argparse
 import math
-import os
-import sys
-import tempfile
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,6 +33,7 @@ from selfprop.analysis import pipeline
 from selfprop.analysis.dump import iter_frames, scan_dump
 from selfprop.scene import resolve_dt, scene_from_dict
 from selfprop.timing import read_timings
+from selfprop.workflows.bench.common import finish, start
 from selfprop.workflows.runs import run_scene
 
 #: Scenes dump nothing by default; this is the interval the benchmark (and the docs) take as
@@ -76,7 +74,6 @@ class Measurement:
 
 
 def _scene(N: int, t_measure: float, dump_every: int) -> object:
-
     L = math.sqrt(N * math.pi * 0.25 / 0.45)
     return scene_from_dict({
         "name": f"bench{N}",
@@ -100,7 +97,6 @@ def _best(fn: Callable[[], object], repeat: int) -> float:
 
 
 def measure(N: int, work: Path, *, frames: int = 20, repeat: int = 3, sim_steps: int | None = None) -> Measurement:
-
     probe = _scene(N, 1.0, 0)
     dt = resolve_dt(probe)  # type: ignore[arg-type]
     # frames for the readers: a dump every 100 steps
@@ -165,20 +161,11 @@ def report(m: Measurement) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m selfprop.workflows.bench.analysis", description=__doc__.split("\n")[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), help="numbers of disks (default 400 20000)")
-    ap.add_argument("--frames", type=int, default=20, help="frames in each benchmark dump (default 20)")
-    ap.add_argument("--repeat", type=int, default=3, help="passes per timing; the best is kept (default 3)")
-    args = ap.parse_args(argv)
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
-    print(f"selfprop analysis benchmark; {os.cpu_count()} CPUs, load average {load:.2f} at start")
-    with tempfile.TemporaryDirectory(prefix="selfprop-bench-") as tmp:
-        for N in args.sizes:
-            print(report(measure(N, Path(tmp), frames=args.frames, repeat=args.repeat)), flush=True)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def bench_analysis(workdir: Path, sizes: Sequence[int] = SIZES, *, frames: int = 20,
+                   repeats: int = 3) -> dict[str, Any]:
+    """:func:`measure` at each size, in workdir: one row per size, and its report lines."""
+    res = start("analysis")
+    ms = [measure(N, workdir / "analysis", frames=frames, repeat=repeats) for N in sizes]
+    res["rows"] = [asdict(m) for m in ms]
+    res["text"] = [report(m) for m in ms]
+    return finish(res)

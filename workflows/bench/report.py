@@ -45,7 +45,9 @@ def format_result(res: dict[str, Any]) -> str:
             f"{res['loadavg_end'][0]:.1f})")
     out = [head]
     rows = res["rows"]
-    if name == "drivers":
+    if name == "analysis":
+        out += res["text"]
+    elif name == "drivers":
         drivers = [r for r in rows if r["deck"] != "full-alt"]
         out.append(table(drivers, ["N", "deck", "driver", "copies", "steps", "cpu_ns", "wall_ns", "modify_frac",
                                    "ratio_vs_propel_self", "ratio_range", "drive_cpu_ns",

@@ -9,6 +9,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from selfprop.workflows.bench.analysis import bench_analysis
 from selfprop.workflows.bench.common import machine_info, steady_speed
 from selfprop.workflows.bench.drivers import bench_drivers
 from selfprop.workflows.bench.mpi import bench_mpi
@@ -19,7 +20,7 @@ from selfprop.workflows.bench.tuning import bench_tuning
 
 BENCHMARKS: dict[str, Callable[..., dict[str, Any]]] = {
     "drivers": bench_drivers, "scaling": bench_scaling, "mpi": bench_mpi,
-    "sweep": bench_sweep, "rsa": bench_rsa, "tuning": bench_tuning,
+    "sweep": bench_sweep, "rsa": bench_rsa, "tuning": bench_tuning, "analysis": bench_analysis,
 }
 
 #: settings of each benchmark: the default run (under ~10 minutes on 2 shared cores),
@@ -32,6 +33,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "sweep": {},
         "rsa": {"sizes": (100_000, 1_000_000)},
         "tuning": {},
+        "analysis": {},
     },
     "quick": {
         "drivers": {"sizes": (400,), "repeats": 1, "disk_steps": 1e6, "kernel_disk_steps": 1e6, "alt_rounds": 2},
@@ -41,6 +43,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                   "quick_sweeps": ("snapshots",)},
         "rsa": {"sizes": (10_000,), "repeats": 1},
         "tuning": {"sizes": (400,), "repeats": 1, "disk_steps": 1e6, "segment_disk_steps": 4e5, "rounds": 2},
+        "analysis": {"sizes": (400,), "frames": 5, "repeats": 1},
     },
 }
 LARGE: dict[str, dict[str, Any]] = {

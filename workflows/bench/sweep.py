@@ -164,7 +164,6 @@ def _lmp_binary() -> Path:
 
 
 def _binary_env() -> dict[str, str]:
-
     env = run_env()
     libs = [f for f in metadata.files("mpich") or [] if str(f).endswith("libmpi.so.12")]
     if libs:

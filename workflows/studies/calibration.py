@@ -1,5 +1,5 @@
 """The measurements behind analysis/verdict.py's thresholds and the seed calibration of
-the error bars (docs/measurement.md): ``python -m selfprop.workflows.studies.calibration OUT``.
+the error bars (docs/measurement.md): ``selfprop calibrate -o OUT``.
 
 * :func:`ar1_bias`: the Sokal error bar of :func:`~selfprop.analysis.stats.mean_with_error`
   against the exact standard error of the mean, on AR(1) series of known tau, as a function
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import math
-import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -130,9 +129,9 @@ GAS: dict[str, Any] = {"name": "gas", "box": {"L": 15.0, "walls": "dissipative"}
 VORTEX: dict[str, Any] = {**GAS, "name": "vortex", "contact": {"Y": 1.0e5, "gamma": 11.0}, "drive": {"a": 5.0}}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    out = Path(args[0] if args else "calibration")
+def run_calibration(out: str | Path) -> list[Path]:
+    """Every table of docs/measurement.md into ``out``; returns the files written."""
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ar1_bias().to_csv(out / "ar1_bias.csv", index=False)
 
@@ -154,8 +153,4 @@ def main(argv: Sequence[str] | None = None) -> int:
             sums = run_summaries(base, range(1, 11), Path(tmp) / base["name"])
             ratios.append(seed_ratios(sums, fold_order=base is VORTEX).assign(state=base["name"]))
         pd.concat(ratios).to_csv(out / "seed_ratios.csv", index=False)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return [out / n for n in ("ar1_bias.csv", "thermo_bias.csv", "seed_ratios.csv")]

@@ -158,7 +158,6 @@ def vortex_fractions(frames: pd.DataFrame, t_start: float) -> dict[str, Any]:
 
 
 def rectangles(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-
     keys = [(aspect, seed) for aspect in (1, 2, 3) for seed in SEEDS]
     scenes = [scene(f"rect{a}-s{s}", {"box.Lx": 15.0 * a, "box.Ly": 15.0, "disks.seed": s,
                                       "output.dump_every": DUMP_EVERY}) for a, s in keys]
@@ -207,7 +206,6 @@ def stream_measures(frames: Sequence[Any], dt_step: float, t_fit: float = 10.0) 
 
 
 def periodic(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-
     scenes = [scene(f"periodic-s{s}", {"box.walls": "periodic", "disks.seed": s, "output.dump_every": DUMP_EVERY},
                     run={"t_equil": 10.0, "t_measure": 40.0}) for s in SEEDS]
     jobs = [Job(sc, out / "runs" / sc.name) for sc in scenes]
@@ -280,19 +278,16 @@ def density(out: Path, workers: int | None, force: bool, progress: Progress) -> 
 
 # ----------------------------------------------------- sections 3.1, 3.2, 4.1
 def sweep_spec(which: str) -> Any:
-
     return sweep_from_dict({**copy.deepcopy(SWEEPS[which]), "base": copy.deepcopy(COMMON_SCENE)})
 
 
 def drives(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-
     tables = {}
     for which in SWEEPS:
         # a sweep's --force reruns every step; a chain's directory is named by its identity and
         # a step of other code is rerun in place, so a sweep has nothing that force would replace
         res = run_sweep(sweep_spec(which), out / which, force=False, workers=workers, progress=progress is not None)
         if res.failures:  # the chains that ran are kept; a rerun resumes them
-
             f = res.failures[0]
             raise RunError(f"sweep {which}: {len(res.failures)} chain(s) failed, the first with: {f.failure}",
                            f.failed_dir)
@@ -311,14 +306,12 @@ def drives(out: Path, workers: int | None, force: bool, progress: Progress) -> d
 
 # -------------------------------------------------------------- sections 5.1, 6
 def density_every(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-
     rows = ede.run_all(out, [1, 50, 100, 200], range(1, 9), force=force, workers=workers, progress=progress)
     records = ede.table(rows)
     return {"rows": rows, "table": records, "markdown": ede.markdown(records)}
 
 
 def two_vortices(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
-
     result = run_exploration(out, progress=progress, force=force, workers=workers)
     # run_exploration writes results.json and results.md itself
     return {"own_files": True, "markdown": (out / "results.md").read_text(), "figures": result["figures"]}

@@ -1,6 +1,6 @@
 """The density drive's update period: E, <|M|> and the mean factor f against drive.density_every.
 
-    python -m selfprop.workflows.studies.explore_density_every DIR [--every 1 50 100 200] [--seeds 8]
+    selfprop explore density-every -o ROOT        (DIR = ROOT/density-every)
 
 Runs the common scene of docs/explorations.md (examples/drives-scene.toml) with the density
 drive at C* = 0.7, r_c = 2, in the vortex (gamma = 11) and in the gas (gamma = 2), for every
@@ -15,17 +15,14 @@ DIR/density_every.json (every run) and DIR/density_every.md (the table).
 
 from __future__ import annotations
 
-import argparse
 import copy
 import math
-import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from selfprop.files import write_json, write_text
 from selfprop.scene import scene_from_dict
 from selfprop.workflows.batch import Job, run_scenes
 
@@ -126,32 +123,3 @@ def markdown(records: Sequence[dict[str, Any]]) -> str:
             cells.append(cell)
         lines.append(f"| {r['phase']} | {r['every']} | {r['n_steady']} of {r['n']} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m selfprop.workflows.studies.explore_density_every", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("directory", type=Path)
-    ap.add_argument("--every", type=int, nargs="+", default=[1, 50, 100, 200])
-    ap.add_argument("--seeds", type=int, default=8)
-    ap.add_argument("--t-equil", type=float, default=10.0)
-    ap.add_argument("--t-measure", type=float, default=40.0)
-    ap.add_argument("--force", action="store_true", help="run again in run directories that hold other runs")
-    ap.add_argument("--workers", type=int, default=1, help="runs at a time (default 1)")
-    args = ap.parse_args(argv)
-    if args.seeds < 2 or min(args.every) < 1 or args.workers < 1:
-        print(f"selfprop: error: --seeds {args.seeds} / --every {args.every} / --workers {args.workers}: give at "
-              "least 2 seeds (for an error), periods >= 1 and --workers >= 1", file=sys.stderr)
-        return 2
-    rows = run_all(args.directory, sorted(set(args.every)), range(1, args.seeds + 1), t_equil=args.t_equil,
-                   t_measure=args.t_measure, force=args.force, workers=args.workers)
-    records = table(rows)
-    write_json(args.directory / "density_every.json", {"runs": rows, "table": records})
-    text = markdown(records)
-    write_text(args.directory / "density_every.md", text)
-    print(text, end="")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,6 @@
 """gamma_c up and down against the drive's noise and with the density drive, over seeds.
 
-    python -m selfprop.workflows.studies.explore_drives DIR
+    selfprop explore drives -o ROOT        (DIR = ROOT/drives)
 
 DIR holds the two sweeps of examples/noise-gamma-c.toml (DIR/noise: ``drive.noise`` = D_r
 on the grid) and examples/density-gamma-c.toml (DIR/density: ``drive.density_c_star`` = C*),
@@ -19,9 +19,7 @@ without the density drive).
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
@@ -33,7 +31,6 @@ import pandas as pd
 from selfprop.analysis.figures import save
 from selfprop.analysis.phase import VORTEX_THRESHOLD, add_phases, bound_text, ensemble_transitions
 from selfprop.analysis.study_figures import STYLE
-from selfprop.errors import SceneError
 from selfprop.files import write_json, write_text
 
 #: the sweep directories under DIR and the grid column of the drive each varies
@@ -71,16 +68,6 @@ def drive_records(table: pd.DataFrame, column: str, threshold: float = VORTEX_TH
                 legs = sub[sub["direction"] == "up"]
             out.append({"value": float(value), **e.to_dict(), **window_counts(legs)})
     return sorted(out, key=lambda r: (r["value"], r["direction"] != "up"))
-
-
-def read_table(directory: Path) -> pd.DataFrame:
-    """A sweep's ``sweep.parquet``; a missing one is a one-line error naming the fix."""
-
-    path = directory / "sweep.parquet"
-    if not path.is_file():
-        raise SceneError("sweep directory", str(directory), "holds no sweep.parquet",
-                         f"run `selfprop sweep examples/{directory.name}-gamma-c.toml -o {directory}` first")
-    return pd.read_parquet(path)
 
 
 def shifts(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -256,25 +243,3 @@ def write_drives(root: Path, noise: pd.DataFrame, density: pd.DataFrame,
                           formats=formats)
     result["figures"] = [str(f) for f in files]
     return result
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-
-    p = argparse.ArgumentParser(prog="python -m selfprop.workflows.studies.explore_drives", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("dir", help="directory holding the sweeps noise/ and density/")
-    args = p.parse_args(argv)
-    root = Path(args.dir)
-    try:
-        tables = {k: read_table(root / k) for k in SWEEPS}
-        write_drives(root, tables["noise"], tables["density"])
-    except (SceneError, ValueError) as exc:
-        print(f"explore_drives: error: {exc}", file=sys.stderr)
-        return 2
-    print((root / "drives.md").read_text(), end="")
-    print(f"wrote {root / 'drives.json'}, {root / 'drives.md'}, {root / 'drives.png'}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

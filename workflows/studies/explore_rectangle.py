@@ -1,6 +1,6 @@
 """Two counter-rotating vortices in rectangles: how long they last, and what follows.
 
-    python -m selfprop.workflows.studies.explore_rectangle -o DIR [--aspects 1 2 3] [--seeds 1 2 3 4 5 6] [--t-end 150]
+    selfprop explore two-vortices -o ROOT        (DIR = ROOT/two-vortices)
 
 Every run starts from the prepared state ``disks.init_velocity = "two_vortices"`` (one rigid
 rotation per half of the box, of opposite senses) in an ``aspect * Ly`` by ``Ly`` box with the
@@ -27,10 +27,8 @@ snapshots before and after the merge of the first seed).
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -48,7 +46,6 @@ from selfprop.analysis.steady import ORDER_THRESHOLD, measurement_start
 from selfprop.analysis.verdict import exclusion_note, judge_table
 from selfprop.analysis.vortices import find_vortices
 from selfprop.errors import SceneError
-from selfprop.files import writable_dir as _writable_dir
 from selfprop.scene import Scene, scene_from_dict
 from selfprop.workflows.batch import Job, run_scenes
 
@@ -272,7 +269,11 @@ def run_exploration(out: str | Path, aspects: Sequence[float] = (1, 2, 3), seeds
     """Run (or reuse) every run, ``workers`` at a time (None: one per core), analyse them
     and write DIR/results.json, results.md and figures; ``force`` replaces run directories
     that hold another run (selfprop/rundir.py)."""
-
+    for a in aspects:
+        if not (math.isfinite(a) and a > 0):
+            raise SceneError("aspects", a, "must be a positive number", "give Lx / Ly, e.g. aspects = (1, 2, 3)")
+    if not (math.isfinite(t_end) and t_end > 0):
+        raise SceneError("t_end", t_end, "must be a positive time", "give e.g. t_end = 60")
     out = Path(out)
     scenes = [scene_for(a, s, t_end) for a in aspects for s in seeds]  # every scene validated first
     t0 = time.perf_counter()
@@ -309,38 +310,3 @@ def run_exploration(out: str | Path, aspects: Sequence[float] = (1, 2, 3), seeds
     (out / "results.json").write_text(json.dumps(result, indent=1) + "\n")
     (out / "results.md").write_text(report_table(rows, summary_by_aspect))
     return result
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-
-    p = argparse.ArgumentParser(prog="python -m selfprop.workflows.studies.explore_rectangle", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("-o", "--output", required=True, help="output directory (runs in it are reused)")
-    p.add_argument("--aspects", type=float, nargs="+", default=[1.0, 2.0, 3.0], help="Lx / Ly (default 1 2 3)")
-    p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5, 6],
-                   help="disks.seed values (default 1 2 3 4 5 6)")
-    p.add_argument("--t-end", type=float, default=150.0, help="length of every run (default 150)")
-    p.add_argument("--force", action="store_true", help="replace run directories that hold another run")
-    p.add_argument("--workers", type=int, default=1, help="runs at a time (default 1)")
-    args = p.parse_args(argv)
-    try:
-        if args.workers < 1:
-            raise SceneError("--workers", args.workers, "must be >= 1", "give e.g. --workers 2")
-        for a in args.aspects:
-            if not (math.isfinite(a) and a > 0):
-                raise SceneError("--aspects", a, "must be a positive number", "give Lx / Ly, e.g. --aspects 1 2 3")
-        if not (math.isfinite(args.t_end) and args.t_end > 0):
-            raise SceneError("--t-end", args.t_end, "must be a positive time", "give e.g. --t-end 60")
-        out = _writable_dir(args.output)
-        result = run_exploration(out, args.aspects, args.seeds, args.t_end, progress=print, force=args.force,
-                                 workers=args.workers)
-    except SceneError as exc:
-        print(f"explore_rectangle: error: {exc}", file=sys.stderr)
-        return 2
-    print((out / "results.md").read_text(), end="")
-    print(f"done in {result['wall_time_s']:.0f} s: {out / 'results.json'}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -410,7 +410,6 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
                     rf"N = {int(r['N'])}, L = {r['L']:g}, a = {r['a']:g}, $\gamma$ = {gamma:g}: {r['phase']} "
                     rf"($|\langle\Phi\rangle|$ = {abs(r['order']):.2f})", formats=plan.formats)
                 if movie and fig == "fig5":
-
                     # the vortex forming from the random start; remade with the figures on every call
                     report["movie"] = str(write_movie(d / "dump.lammpstrj", out / MOVIE_NAME, force=True).path)
         cols = [c for c in ("gamma", "N", "L", "a", "order", "order_err", "E", "E_err", "phase", "steady")

@@ -1,5 +1,5 @@
 """How long a gamma step must wait: gamma_c up and down and the hysteresis width against
-the step duration (issue 14 item 3). ``python -m selfprop.workflows.studies.waiting -o DIR``.
+the step duration (issue 14 item 3). ``selfprop waiting -o DIR``.
 
 The plan (:func:`make_plan`): at the reproduction's hysteresis point, L = 15, C = 0.45,
 a = 1, Y = 1e5 (workflows/studies/reproduce.py ``base_scene``), one sweep per step duration
@@ -24,10 +24,8 @@ sweep tables in ``runs/``. Not part of ``selfprop reproduce``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -39,7 +37,6 @@ from selfprop.analysis.phase import Transition, add_phases, ensemble_transitions
 from selfprop.analysis.seeds import aggregate
 from selfprop.analysis.study_figures import _grid, _save, _style, styled
 from selfprop.errors import SceneError
-from selfprop.files import writable_dir as _writable_dir
 from selfprop.files import write_json
 from selfprop.mapping import to_lammps
 from selfprop.scene import scene_from_dict
@@ -352,7 +349,8 @@ def figure(records: Sequence[dict[str, Any]], out: Path, point: dict[str, float]
     return _save(fig, out, FIGURE_NAME)
 
 
-def _durations(text: str) -> list[float]:
+def parse_durations(text: str) -> list[float]:
+    """``--durations 10,30,100``: the step durations, each > 0."""
     try:
         vals = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
@@ -361,38 +359,6 @@ def _durations(text: str) -> list[float]:
         raise SceneError("--durations", text, "must be step durations > 0, separated by commas",
                          "e.g. --durations 10,30,100,300")
     return vals
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m selfprop.workflows.studies.waiting", description=__doc__.split("\n")[0])
-    p.add_argument("-o", "--output", default="waiting", help="output directory (default ./waiting)")
-    p.add_argument("--durations", default=",".join(f"{t:g}" for t in DURATIONS),
-                   help="step durations t_step, comma-separated (default %(default)s)")
-    p.add_argument("--seeds", type=int, default=len(SEEDS), help="seeds 1..K per duration (default %(default)s)")
-    p.add_argument("--workers", type=int, default=1, help="chains at a time (default 1)")
-    p.add_argument("--force", action="store_true", help="redo finished runs, write beside foreign files")
-    p.add_argument("--analyse", action="store_true",
-                   help="no runs: waiting.json and the figure from the sweep tables of an earlier run in DIR")
-    args = p.parse_args(argv)
-    try:
-
-        if args.seeds < 1 or args.workers < 1:
-            bad = "--seeds" if args.seeds < 1 else "--workers"
-            raise SceneError(bad, getattr(args, bad[2:]), "must be >= 1", f"give {bad} 3, say")
-        out = _writable_dir(args.output)
-        check_output(out, args.force)
-        plan = make_plan(_durations(args.durations), range(1, args.seeds + 1))
-    except SceneError as exc:
-        print(f"selfprop: error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        res = analyse(out, plan) if args.analyse else run(out, plan, force=args.force, workers=args.workers)
-    except SceneError as exc:
-        print(f"selfprop: error: {exc}", file=sys.stderr)
-        return 2
-    for line in summary_lines(res):
-        print(line)
-    return 1 if res["failures"] else 0
 
 
 def _pm(x: float, e: float) -> str:
@@ -422,7 +388,3 @@ def summary_lines(res: dict[str, Any]) -> list[str]:
         lines.append(f"converged from t_step = {c['shortest_converged']} (against {c['reference_t_step']:g}); "
                      f"hysteresis survives at the longest: {c['hysteresis_survives']}")
     return lines
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
