@@ -1,7 +1,10 @@
 """Figures of a run in the study's symbols.
 
 Each function draws one figure from arrays and returns it, a ``matplotlib.figure.Figure``;
-:func:`save` writes it as ``STEM.png`` (300 dpi) and ``STEM.pdf``. The figures are
+:func:`save` writes it as ``STEM.png`` (300 dpi, or the ``dpi`` given) and ``STEM.pdf``.
+One style (:data:`STYLE`) for every figure of the project: the single-run figures fit one
+journal column; the study's wider figures (analysis/study_figures.py, the studies) take
+it scaled (:func:`style`, :data:`STUDY_SCALE`) and are saved at :data:`STUDY_DPI`. The figures are
 ``Figure`` objects, not pyplot ones, so that drawing needs no backend and importing this
 module leaves the caller's backend alone (a notebook keeps its inline one). Sizes fit one
 journal column (3.4 in wide).
@@ -9,8 +12,9 @@ journal column (3.4 in wide).
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, overload
 
@@ -48,6 +52,12 @@ STYLE: dict[Any, Any] = {
     "savefig.pad_inches": 0.03,
     "pdf.fonttype": 42,
 }
+#: the fonts of the study's figures (two columns wide) against the single-run ones
+STUDY_SCALE = 1.2
+#: the study's figures at a screen resolution (300 dpi is for a single run's figure in a paper)
+STUDY_DPI = 160
+_FONT_KEYS = ("font.size", "axes.labelsize", "axes.titlesize", "legend.fontsize", "xtick.labelsize",
+              "ytick.labelsize")
 TRANSIENT_COLOR = "0.88"
 DATA_COLOR = "#1f4e9c"
 MODEL_COLOR = "#c0392b"
@@ -72,6 +82,41 @@ def save(fig: Figure, stem: str | Path, *, dpi: int = 300, formats: Sequence[str
             fig.savefig(path, dpi=dpi)
             out.append(path)
     return out
+
+
+def style(scale: float = 1.0) -> dict[Any, Any]:
+    """:data:`STYLE` with its fonts scaled by ``scale``."""
+    return {k: (v * scale if k in _FONT_KEYS else v) for k, v in STYLE.items()}
+
+
+def styled(fn: Callable[..., list[str]]) -> Callable[..., list[str]]:
+    """Draw and save a study figure under :func:`style` (:data:`STUDY_SCALE`): rcParams are
+    read as artists are made and saved, and the caller's own are left as they were."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> list[str]:
+        with matplotlib.rc_context(style(STUDY_SCALE)):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+def subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] | None = None,
+             constrained_layout: bool = False, **kw: Any) -> tuple[Figure, Any]:
+    """pyplot's subplots as a plain Figure (no backend, no pyplot state: saved, never shown)."""
+    fig = Figure(figsize=figsize, layout="constrained" if constrained_layout else None)
+    return fig, fig.subplots(nrows, ncols, **kw)
+
+
+def grid(axes: Any) -> None:
+    """A light grid on every axes of ``axes``."""
+    for ax in np.ravel(axes):
+        ax.grid(True, alpha=0.3)
+
+
+def save_study(fig: Figure, out: Path, name: str, formats: Sequence[str] = FORMATS) -> list[str]:
+    """:func:`save` a study figure as OUT/NAME.* at :data:`STUDY_DPI`; the file names."""
+    return [p.name for p in save(fig, out / name, dpi=STUDY_DPI, formats=formats)]
 
 
 def _figure(width: float, height: float) -> tuple[Figure, Any]:

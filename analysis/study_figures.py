@@ -3,17 +3,17 @@ transitions of workflows/studies/reproduce.py; the text about them is workflows/
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import matplotlib
 import numpy as np
 import pandas as pd
 
 from selfprop.analysis.dump import read_frame
-from selfprop.analysis.figures import FORMATS, save, snapshot
+from selfprop.analysis.figures import FORMATS, grid, save, save_study, snapshot, styled, subplots
 from selfprop.analysis.phase import (
     P_MISFIT,
     STATE_EQUATION_C_MIN,
@@ -21,61 +21,6 @@ from selfprop.analysis.phase import (
     gamma_c_error,
     state_equation_errors,
 )
-
-#: the look of the reproduction's figures, applied around each figure function only: the
-#: user's own rcParams and backend are left as they were
-STYLE: Any = {"font.size": 10, "axes.labelsize": 11, "legend.fontsize": 8.5, "figure.dpi": 120,
-         "savefig.bbox": "tight"}
-
-
-class _Figures:
-    """What the figure functions used of pyplot, as plain Figure objects (no backend, no
-    pyplot state: these figures are saved, never shown)."""
-
-    @property
-    def cm(self) -> Any:
-        import matplotlib
-
-        return matplotlib.cm
-
-    @staticmethod
-    def subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] | None = None,
-                 constrained_layout: bool = False, **kw: Any) -> tuple[Any, Any]:
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=figsize, layout="constrained" if constrained_layout else None)
-        return fig, fig.subplots(nrows, ncols, **kw)
-
-
-def _style() -> Any:
-    return _Figures()
-
-
-def styled(fn: Callable[..., list[str]]) -> Callable[..., list[str]]:
-    """Draw and save under :data:`STYLE` (rcParams are read as artists are made and saved)."""
-
-    @functools.wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> list[str]:
-        import matplotlib
-
-        with matplotlib.rc_context(STYLE):
-            return fn(*args, **kwargs)
-
-    return wrapper
-
-
-def _grid(axes: Any) -> None:
-    for ax in np.ravel(axes):
-        ax.grid(True, alpha=0.3)
-
-
-#: the reproduction's figures at a screen resolution (analysis.figures.save's 300 dpi is
-#: for the single-run figures a user puts in a paper)
-DPI = 160
-
-
-def _save(fig: Any, out: Path, name: str, formats: Sequence[str] = FORMATS) -> list[str]:
-    return [p.name for p in save(fig, out / name, dpi=DPI, formats=formats)]
 
 
 def _point(t: pd.DataFrame) -> str:
@@ -113,9 +58,8 @@ def _phase_legend(ax: Any, color: str = "0.3", mixed: bool = False) -> list[Any]
 
 @styled
 def fig1_energy(h: pd.DataFrame, out: Path, *, formats: Sequence[str] = FORMATS) -> list[str]:
-    plt = _style()
-    fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.8), constrained_layout=True)
-    colors = plt.cm.viridis(np.linspace(0.0, 0.85, h["a"].nunique()))
+    fig, axes = subplots(1, 2, figsize=(9.5, 3.8), constrained_layout=True)
+    colors = matplotlib.colormaps["viridis"](np.linspace(0.0, 0.85, h["a"].nunique()))
     for col, (a, g) in zip(colors, h.groupby("a"), strict=True):
         for direction, marker, ls in (("up", "o", "-"), ("down", "s", "--")):
             s = g[g["direction"] == direction].sort_values("gamma")
@@ -145,8 +89,8 @@ def fig1_energy(h: pd.DataFrame, out: Path, *, formats: Sequence[str] = FORMATS)
     bars = rf"mean of {n} seeds, bars 2$\sigma$ of the seed scatter" if n > 1 else r"bars 2$\sigma$"
     axes[0].set_title(rf"(a) $E(\gamma)$, {_point(h)}, up and down ({bars})", fontsize=10)
     axes[1].set_title(r"(b) $E/a$ against $\gamma$", fontsize=10)
-    _grid(axes)
-    return _save(fig, out, "fig1", formats)
+    grid(axes)
+    return save_study(fig, out, "fig1", formats)
 
 
 def marker_name(marker: str) -> str:
@@ -158,13 +102,12 @@ def fig2_state(t: pd.DataFrame, fit: Any, resid: pd.DataFrame, out: Path, *,
                formats: Sequence[str] = FORMATS) -> list[str]:
     """En against 1/C with the fitted line; where the line does not fit within the errors
     (p < P_MISFIT), a second panel with the pulls of the fitted runs."""
-    plt = _style()
     misfit = math.isfinite(fit.p_value) and fit.p_value < P_MISFIT
     if misfit:
-        fig, (ax, axr) = plt.subplots(2, 1, figsize=(5.8, 6.2), sharex=True, height_ratios=[2.2, 1],
+        fig, (ax, axr) = subplots(2, 1, figsize=(5.8, 6.2), sharex=True, height_ratios=[2.2, 1],
                                       constrained_layout=True)
     else:
-        fig, ax = plt.subplots(figsize=(5.8, 4.2), constrained_layout=True)
+        fig, ax = subplots(figsize=(5.8, 4.2), constrained_layout=True)
     d = t[t["phase"] == "disordered"]
     markers = {15.0: "o", 20.0: "s", 25.0: "^"}
     fitted = d[d["C"] >= STATE_EQUATION_C_MIN]
@@ -198,18 +141,17 @@ def fig2_state(t: pd.DataFrame, fit: Any, resid: pd.DataFrame, out: Path, *,
                       fontsize=9)
         axr.legend(fontsize=7.5, loc="upper right")
         axr.set_xlabel(r"$1/C$")
-        _grid(axr)
+        grid(axr)
     else:
         ax.set_xlabel(r"$1/C$")
-    _grid(ax)
-    return _save(fig, out, "fig2", formats)
+    grid(ax)
+    return save_study(fig, out, "fig2", formats)
 
 
 @styled
 def fig3_moment(h: pd.DataFrame, root: Path, out: Path, a: float = 5.0, *,
                 formats: Sequence[str] = FORMATS) -> list[str]:
-    plt = _style()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
+    fig, axes = subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
     g = h[np.isclose(h["a"], a)]
     for direction, marker, fill in (("up", "o", "C0"), ("down", "s", "none")):
         s = g[g["direction"] == direction].sort_values("gamma")
@@ -236,8 +178,8 @@ def fig3_moment(h: pd.DataFrame, root: Path, out: Path, a: float = 5.0, *,
     axes[1].set_ylabel(r"$M(t)$")
     axes[1].set_title("(b) $M(t)$ at fixed $\\gamma$ (dotted: start of the measurement)", fontsize=10)
     axes[1].legend(fontsize=8)
-    _grid(axes)
-    return _save(fig, out, "fig3", formats)
+    grid(axes)
+    return save_study(fig, out, "fig3", formats)
 
 
 def step_dir(root: Path, row: Any) -> Path | None:
@@ -275,9 +217,8 @@ def fig6_phase(trans: list[dict[str, Any]], params: dict[str, Any], out: Path, *
     """The phase diagram as the study draws it: 1/C across, gamma up; one line per
     (L, a, direction) through gamma_c, the vortex above it. Bars are 2 sigma of the
     transition's error (the seed ensemble's where it has one)."""
-    plt = _style()
     avals = sorted({t["a"] for t in trans})
-    fig, axes = plt.subplots(1, max(len(avals), 1), figsize=(4.8 * max(len(avals), 1), 4.3), squeeze=False,
+    fig, axes = subplots(1, max(len(avals), 1), figsize=(4.8 * max(len(avals), 1), 4.3), squeeze=False,
                              sharey=True, constrained_layout=True)
     Ls = sorted({t["L"] for t in trans})
     colors = {L: f"C{i}" for i, L in enumerate(Ls)}
@@ -311,8 +252,8 @@ def fig6_phase(trans: list[dict[str, Any]], params: dict[str, Any], out: Path, *
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7.5, loc="center right")
     fig.suptitle("Phase diagram (bars 2$\\sigma$; grey: the swept range): " + protocol_caption(params), fontsize=9.5)
-    _grid(axes)
-    return _save(fig, out, "fig6", formats)
+    grid(axes)
+    return save_study(fig, out, "fig6", formats)
 
 
 @styled
@@ -323,9 +264,8 @@ def fig7_exponents(exps: dict[str, dict[str, list[dict[str, Any]]]], out: Path,
     one panel per x (C, L), one series per fixed parameters and direction; in black the
     exponents pooled over the other parameters, and shaded the range where they agree
     (``ranges``: direction -> var -> workflows.phase.ExponentRange dict)."""
-    plt = _style()
     vars_ = list(exps)
-    fig, axes = plt.subplots(1, len(vars_), figsize=(5.6 * len(vars_), 4.6), squeeze=False, constrained_layout=True)
+    fig, axes = subplots(1, len(vars_), figsize=(5.6 * len(vars_), 4.6), squeeze=False, constrained_layout=True)
     for ax, var in zip(axes[0], vars_, strict=True):
         fixed = "L" if var == "C" else "C"
         for direction, marker, fill in (("up", "o", True), ("down", "s", False)):
@@ -356,5 +296,5 @@ def fig7_exponents(exps: dict[str, dict[str, list[dict[str, Any]]]], out: Path,
             ax.legend(fontsize=6, ncol=2)
         else:
             ax.text(0.5, 0.5, "no two neighbouring transitions found", transform=ax.transAxes, ha="center")
-    _grid(axes)
-    return _save(fig, out, "fig7", formats)
+    grid(axes)
+    return save_study(fig, out, "fig7", formats)

@@ -28,9 +28,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from selfprop.analysis.figures import save
+from selfprop.analysis.figures import STUDY_DPI, STUDY_SCALE, save, style
 from selfprop.analysis.phase import VORTEX_THRESHOLD, add_phases, bound_text, ensemble_transitions
-from selfprop.analysis.study_figures import STYLE
 from selfprop.files import write_json, write_text
 
 #: the sweep directories under DIR and the grid column of the drive each varies
@@ -236,10 +235,10 @@ def write_drives(root: Path, noise: pd.DataFrame, density: pd.DataFrame,
     write_text(root / "drives.md", text)
     import matplotlib
 
-    with matplotlib.rc_context(STYLE):
-        files = save(drives_figure(result), root / "drives", dpi=160, formats=formats)
+    with matplotlib.rc_context(style(STUDY_SCALE)):
+        files = save(drives_figure(result), root / "drives", dpi=STUDY_DPI, formats=formats)
         if shift is not None:
-            files += save(shift_figure(result["noise_shift"]), root / "noise-shift", dpi=160,
+            files += save(shift_figure(result["noise_shift"]), root / "noise-shift", dpi=STUDY_DPI,
                           formats=formats)
     result["figures"] = [str(f) for f in files]
     return result

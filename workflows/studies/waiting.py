@@ -33,9 +33,9 @@ from typing import Any
 
 import pandas as pd
 
+from selfprop.analysis.figures import grid, save_study, styled, subplots
 from selfprop.analysis.phase import Transition, add_phases, ensemble_transitions, transitions
 from selfprop.analysis.seeds import aggregate
-from selfprop.analysis.study_figures import _grid, _save, _style, styled
 from selfprop.errors import SceneError
 from selfprop.files import write_json
 from selfprop.mapping import to_lammps
@@ -308,8 +308,7 @@ def analyse(out: str | Path, plan: dict[float, SweepSpec] | None = None,
 def figure(records: Sequence[dict[str, Any]], out: Path, point: dict[str, float] | None = None) -> list[str]:
     """gamma_c up and down (ensemble mean, bars 2 sigma) and the width against t_step; a
     leg some seed found no transition in is drawn as a bound (a triangle at the range end)."""
-    plt = _style()
-    fig, (ax, axw) = plt.subplots(2, 1, figsize=(5.6, 6.0), sharex=True, height_ratios=[1.4, 1],
+    fig, (ax, axw) = subplots(2, 1, figsize=(5.6, 6.0), sharex=True, height_ratios=[1.4, 1],
                                   constrained_layout=True)
     recs = sorted(records, key=lambda r: r["t_step"])
     for direction, marker, fill, shift in (("up", "o", True, 0.97), ("down", "s", False, 1.03)):
@@ -345,8 +344,8 @@ def figure(records: Sequence[dict[str, Any]], out: Path, point: dict[str, float]
         ax.legend(loc="best")
     where = f"$L = {point['L']:g}$, $C = {point['C']:g}$, $a = {point['a']:g}$: " if point else ""
     ax.set_title(where + r"$\gamma_c$ over seeds (bars 2$\sigma$, dots: each seed)", fontsize=9.5)
-    _grid([ax, axw])
-    return _save(fig, out, FIGURE_NAME)
+    grid([ax, axw])
+    return save_study(fig, out, FIGURE_NAME)
 
 
 def parse_durations(text: str) -> list[float]:
