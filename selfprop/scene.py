@@ -10,6 +10,7 @@ one-line message names the key, the value and the fix.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import os
 import re
@@ -94,7 +95,7 @@ def _fields(cls: type) -> list[str]:
     return [f.name for f in fields(cls)]
 
 
-@dataclass
+@dataclass(frozen=True)
 class Box:
     L: float | None = None
     Lx: float | None = None
@@ -121,7 +122,7 @@ class Box:
         return self.lx * self.ly
 
 
-@dataclass
+@dataclass(frozen=True)
 class Disks:
     N: int | None = None
     C: float | None = None
@@ -131,11 +132,11 @@ class Disks:
     seed: int = 1
     init_velocity: str = "random"
     init_speed: float = 1.0
-    positions: list[list[float]] | None = None
-    velocities: list[list[float]] | None = None
+    positions: tuple[tuple[float, float], ...] | None = None
+    velocities: tuple[tuple[float, float], ...] | None = None
 
 
-@dataclass
+@dataclass(frozen=True)
 class Contact:
     Y: float = 1.0e5
     gamma: float | None = 1.0
@@ -152,7 +153,7 @@ class Contact:
         return float(self.gamma_s if self.gamma_s is not None else self.gamma)  # type: ignore[arg-type]
 
 
-@dataclass
+@dataclass(frozen=True)
 class Drive:
     a: float = 1.0
     driver: str = "selfprop"
@@ -164,7 +165,7 @@ class Drive:
     density_every: int = DEFAULT_DENSITY_EVERY  # f(C_local) recomputed every this many steps, held between
 
 
-@dataclass
+@dataclass(frozen=True)
 class Run:
     dt: float | str = f"tc/{DEFAULT_DT_FRACTION:g}"
     t_equil: float = 10.0
@@ -176,12 +177,10 @@ class Run:
     allow_large_dt: bool = False
 
 
-@dataclass
+@dataclass(frozen=True)
 class Output:
     dump_every: int = 0
-    dump_fields: list[str] = field(
-        default_factory=lambda: ["id", "radius", "x", "y", "z", "vx", "vy", "vz"]
-    )
+    dump_fields: tuple[str, ...] = ("id", "radius", "x", "y", "z", "vx", "vy", "vz")
     restart_every: int = 0
     # false: no contact tally (compute selfprop/contacts): no elastic energy, dissipated
     # power, contact counts or overlap guard, and a deck that needs no plugin at all when
@@ -199,7 +198,7 @@ SECTIONS: dict[str, type] = {
 }
 
 
-@dataclass
+@dataclass(frozen=True)
 class Scene:
     box: Box = field(default_factory=Box)
     disks: Disks = field(default_factory=Disks)
@@ -231,15 +230,32 @@ class Scene:
 
     # ------------------------------------------------------------- conversion
     def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        return d
+        """The scene as plain data (lists where the scene holds tuples), as a TOML file or
+        scene.json gives it: ``scene_from_dict(s.to_dict()) == s``."""
+        return _plain(asdict(self))
 
     def with_updates(self, updates: dict[str, Any]) -> Scene:
-        """A copy with dotted keys replaced, e.g. ``{"contact.gamma": 3.0}``; validated."""
+        """A copy with dotted keys replaced, e.g. ``{"contact.gamma": 3.0}``, validated like a
+        new scene: the one way to change a scene (it is frozen)."""
         data = self.to_dict()
         for key, value in updates.items():
             set_dotted(data, key, value)
         return scene_from_dict(data)
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_plain(v) for v in x]
+    return x
+
+
+def _frozen(x: Any) -> Any:
+    """Lists as tuples, at every depth: a frozen scene holds nothing mutable."""
+    if isinstance(x, list | tuple):
+        return tuple(_frozen(v) for v in x)
+    return x
 
 
 def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
@@ -292,17 +308,20 @@ def scene_from_dict(data: dict[str, Any]) -> Scene:
                     f"valid [{section}] keys: {', '.join(valid)}",
                 )
             check_value(f"{section}.{key}", raw[key])
-        parts[section] = cls(**raw)
+        parts[section] = cls(**{k: _frozen(v) for k, v in raw.items()})
     # gamma_n/gamma_s given without gamma: gamma is not used
     c = parts["contact"]
     given = data.get("contact", {})
     if c.gamma_n is not None and c.gamma_s is not None and "gamma" not in given:
-        c.gamma = None
+        parts["contact"] = dataclasses.replace(c, gamma=None)
     elif (c.gamma_n is None) != (c.gamma_s is None) and "gamma" not in given:
         # one of them alone would silently pair with gamma's default for the other
         key = "gamma_n" if c.gamma_n is not None else "gamma_s"
         raise SceneError(f"contact.{key}", given[key], "is given without the other dashpot",
                          "give gamma (both dashpots), or both gamma_n and gamma_s")
+    d = parts["disks"]
+    if d.N is None and isinstance(d.positions, tuple):
+        parts["disks"] = dataclasses.replace(d, N=len(d.positions))  # explicit positions count the disks
     scene = Scene(name=name, **parts)
     validate(scene)
     return scene
@@ -377,16 +396,16 @@ def _flag(key: str, value: Any) -> bool:
 
 
 def _len(value: Any) -> int | str:
-    return len(value) if isinstance(value, list) else "?"
+    return len(value) if isinstance(value, list | tuple) else "?"
 
 
 def _pairs(key: str, value: Any, form: str) -> None:
     """A list of 2-vectors of numbers; a bad entry is named by its index."""
-    if not isinstance(value, list) or not value:
-        raise SceneError(key, value if not isinstance(value, list) else "[]",
+    if not isinstance(value, list | tuple) or not value:
+        raise SceneError(key, value if not isinstance(value, list | tuple) else "[]",
                          f"must be a non-empty list of {form} pairs", f"write {key.split('.')[-1]} = [{form}, ...]")
     for i, p in enumerate(value):
-        if not (isinstance(p, list) and len(p) == 2
+        if not (isinstance(p, list | tuple) and len(p) == 2
                 and all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in p)):
             raise SceneError(f"{key}[{i}]", p, f"is not a {form} pair of finite numbers", f"write it as {form}")
 
@@ -397,14 +416,14 @@ def _string(key: str, value: Any) -> str:
     return value
 
 
-def _dump_fields(key: str, value: Any) -> list[str]:
-    if not isinstance(value, list) or not value:
+def _dump_fields(key: str, value: Any) -> tuple[str, ...]:
+    if not isinstance(value, list | tuple) or not value:
         raise SceneError(key, value, "must be a non-empty list",
                          'write dump_fields = ["id", "x", "y", "z", "vx", "vy", "vz"]')
     for f in value:
         if not isinstance(f, str) or f not in DUMP_FIELDS:
             raise SceneError(key, f, "is not a dump field", f"use among: {', '.join(DUMP_FIELDS)}")
-    return value
+    return tuple(value)
 
 
 #: keys with a bound of their own, below MAGNITUDE_MAX
@@ -416,8 +435,8 @@ _TYPE_CHECKS: dict[str, Any] = {
     "int": lambda k, v: check_integer(k, v),
     "bool": _flag,
     "str": _string,
-    "list[str]": _dump_fields,
-    "list[list[float]]": lambda k, v: _pairs(k, v, "[x, y]" if "pos" in k else "[vx, vy]"),
+    "tuple[str, ...]": _dump_fields,
+    "tuple[tuple[float, float], ...]": lambda k, v: _pairs(k, v, "[x, y]" if "pos" in k else "[vx, vy]"),
 }
 
 
@@ -682,8 +701,6 @@ def validate(scene: Scene) -> None:
         if init not in ("auto", "explicit"):
             raise SceneError("disks.init", init, "ignores the positions given",
                              'use init = "explicit" (or "auto"), or drop positions')
-        if d.N is None:
-            d.N = len(d.positions)
     if init == "explicit" and d.positions is None:
         raise SceneError("disks.init", init, "needs positions", "give [disks] positions = [[x, y], ...]")
     if d.velocities is not None:

@@ -4,6 +4,7 @@ before anything is allocated."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import sys
@@ -105,14 +106,13 @@ def test_a_hostile_grid_string_is_refused_as_the_grid_key() -> None:
 @pytest.mark.parametrize("name", HOSTILE, ids=range(len(HOSTILE)))
 def test_a_name_forced_past_validation_adds_no_command_to_the_deck(name: str) -> None:
     benign = scene_from_dict(small())
-    hostile = scene_from_dict(small())
-    hostile.name = name  # what a user template or a future caller might hand the renderer
+    # what a user template or a future caller might hand the renderer, past validation
+    hostile = dataclasses.replace(scene_from_dict(small()), name=name)
     assert commands(render_deck(hostile)) == commands(render_deck(benign))
 
 
 def test_lammps_runs_no_command_from_a_forced_hostile_name(tmp_path: Path) -> None:
-    scene = scene_from_dict(small())
-    scene.name = "x\nshell touch INJECTED #"
+    scene = dataclasses.replace(scene_from_dict(small()), name="x\nshell touch INJECTED #")
     deck = write_deck(scene, tmp_path)
     data = (tmp_path / "data.lmp").read_text().splitlines()
     assert data[1] == "" and "shell" in data[0]  # the title stays on its line

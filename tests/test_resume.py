@@ -292,7 +292,9 @@ def test_killed_sweep_reuses_completed_runs(tmp_path: Path) -> None:
     out = tmp_path / "killed"
 
     def summaries() -> list[Path]:
-        return list(out.glob("chains/*/*/summary.json"))
+        """The finished steps: a LAMMPS run is done when its run.json is written (its summary
+        may follow a moment later, or be derived again from the step's files)."""
+        return list(out.glob("chains/*/*/run.json"))
 
     # kill the sweep alone, not its workers: they must not outlive it
     proc = subprocess.Popen([SELFPROP, *sweep, "-o", str(out)], env=env(), start_new_session=True,
@@ -316,7 +318,7 @@ def test_killed_sweep_reuses_completed_runs(tmp_path: Path) -> None:
             pass
     done = summaries()
     assert 2 <= len(done) < 6
-    for s in done:  # written atomically: each one complete
+    for s in [*done, *out.glob("chains/*/*/summary.json")]:  # written atomically: each one complete
         json.loads(s.read_text())
     again = subprocess.run([SELFPROP, *sweep, "-o", str(out)], env=env(), capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr

@@ -274,3 +274,21 @@ def test_readme_reference_lists_every_key(section: str) -> None:
     rows = [ln for ln in text[start:end].splitlines() if ln.startswith("| `")]
     keys = [ln.split("`")[1] for ln in rows]
     assert keys == [f.name for f in dataclasses.fields(SECTIONS[section])]
+
+
+def test_a_scene_is_frozen_and_changes_only_through_a_validated_copy() -> None:
+    """A loaded scene's values cannot be set past validation (gamma above critical
+    damping was accepted, then run, then its own reproduce command failed)."""
+    s = load_scene(EXAMPLES / "gas.toml")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.contact.gamma = 500.0  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.name = "other"  # type: ignore[misc]
+    with pytest.raises(SceneError, match=r"contact.gamma = 500.0: is at or above critical damping"):
+        s.with_updates({"contact.gamma": 500.0})
+    assert s.with_updates({"contact.gamma": 2.0}).contact.gamma == 2.0 and s.contact.gamma == 1.0
+    # nothing inside it is mutable either, and it round-trips through its plain form
+    assert isinstance(s.output.dump_fields, tuple)
+    assert scene_from_dict(s.to_dict()) == s and isinstance(s.to_dict()["output"]["dump_fields"], list)
+    explicit = scene_from_dict({"box": {"L": 4.0}, "disks": {"positions": [[1.0, 1.0], [3.0, 3.0]]}})
+    assert explicit.disks.positions == ((1.0, 1.0), (3.0, 3.0)) and explicit.N == 2
