@@ -14,7 +14,7 @@ from selfprop.analysis.balance import energy_balance
 from selfprop.analysis.stats import Estimate, mean_with_error
 from selfprop.analysis.steady import NOT_APPLICABLE, classify_phase, measurement_start, phase_rule_exclusions
 from selfprop.analysis.verdict import judge_table
-from selfprop.rundir import finite_or_null
+from selfprop.files import finite_or_null
 from selfprop.scene import Scene
 
 #: quantities averaged over the steady state, and the thermo column each comes from
@@ -40,19 +40,43 @@ def steady_state(df: pd.DataFrame, t_equil: float) -> pd.DataFrame:
     return df.iloc[measurement_start(df["time"].to_numpy(), series, t_equil):]
 
 
-def window_averages(window: pd.DataFrame) -> dict[str, Any]:
+#: the power averages (fix ave/time over each thermo interval), and why they can be missing
+POWER_COLUMNS = ("P_in_avg", "P_diss_avg")
+NO_POWER_AVERAGE = ("the measuring window holds no complete power average (one thermo interval): LAMMPS prints "
+                    "0 for P_in and P_diss before its first average ends")
+
+
+def averaged_power_rows(window: pd.DataFrame, driven: bool) -> np.ndarray:
+    """The rows of ``window`` whose power averages are averages: fix ave/time prints 0
+    until its first interval ends (the first row of a run, of a resumed run), which in a
+    driven run is no value of P_in (a moving disk is pushed), so those rows are left out.
+    In an undriven run a zero is a value (nothing pushes)."""
+    if not driven or "P_in_avg" not in window:
+        return np.ones(len(window), dtype=bool)
+    return window["P_in_avg"].to_numpy(float) != 0.0
+
+
+def window_averages(window: pd.DataFrame, *, driven: bool = False) -> dict[str, Any]:
     """The averages of a measuring window, with ``_err`` and ``_tau`` (non-finite samples
     left out), its verdict (analysis/verdict.py: ``steady``, ``warnings``, ``failed``), the
     phase (of a steady window; 'undetermined' otherwise) and the energy balance: what ``selfprop run``, sweep steps and
     ``selfprop analyze`` report under the same names. ``balance_residual`` is
     (injected - dissipated - (E_end - E_start)) / throughput over the window
-    (selfprop.analysis.balance.Balance), NaN where the window cannot give it."""
+    (selfprop.analysis.balance.Balance), NaN where the window cannot give it. ``driven``: the
+    run has a drive, so a power average of exactly 0 is one not yet computed
+    (:func:`averaged_power_rows`); P_in and P_diss are NaN when no row has one."""
     out: dict[str, Any] = {}
     order: Estimate | None = None
+    averaged = averaged_power_rows(window, driven)
     for name, col in OBSERVABLES.items():
         if col not in window:
             continue
         x = window[col].to_numpy(float)
+        if col in POWER_COLUMNS:
+            x = x[averaged]
+            if x.size == 0:  # a driven window shorter than one averaging interval
+                out[name] = out[f"{name}_err"] = out[f"{name}_tau"] = math.nan
+                continue
         x = x[np.isfinite(x)]
         if x.size == 0:
             continue
@@ -92,7 +116,7 @@ def summarize(df: pd.DataFrame, scene: Scene) -> dict[str, Any]:
         "t_end": float(df["time"].iloc[-1]),
         "n_samples": n,
     }
-    out.update(window_averages(ss))
+    out.update(window_averages(ss, driven=scene.drive.a > 0))
     # the scene's boundary, as LAMMPS's flags: the phase rule's own test of where it applies,
     # so that `selfprop run` and `selfprop analyze` give a periodic box the same phase
     why_not = phase_rule_exclusions(boundary=("pp", "pp") if scene.box.periodic else ("ff", "ff"))
@@ -104,5 +128,6 @@ def summarize(df: pd.DataFrame, scene: Scene) -> dict[str, Any]:
         out["En"] = out["E"] * scene.contact.gn / (scene.N * scene.disks.m * scene.drive.a)
         out["En_err"] = out["E_err"] * scene.contact.gn / (scene.N * scene.disks.m * scene.drive.a)
     few = f"the measuring window holds {n} thermo row{'s' if n != 1 else ''}, too few for it"
+    no_power = {k: NO_POWER_AVERAGE for k in ("P_in", "P_in_err", "P_in_tau", "P_diss", "P_diss_err", "P_diss_tau")}
     return finite_or_null(out, {"balance_residual": f"{few}, or no injected or dissipated energy",
-                                "*": few})
+                                **(no_power if "P_in" in out and not math.isfinite(out["P_in"]) else {}), "*": few})

@@ -4,20 +4,39 @@ unusable into such a message."""
 
 from __future__ import annotations
 
+import re
 import stat
 from pathlib import Path
+
+#: a run of whitespace holding a line break or another control character
+_BREAK = re.compile(r"\s*[\x00-\x08\x0a-\x1f\x7f]+\s*")
+
+
+def one_line(text: str) -> str:
+    """``text`` with every line break and control character (and the spaces around it)
+    turned into one space: what reaches the terminal as one line."""
+    return _BREAK.sub(" ", text)
+
+
+def shown_key(key: object) -> str:
+    """A key as a message shows it: as written, unless it holds a control character or
+    is empty (a grid key with a newline, say), then quoted as Python writes it."""
+    text = str(key)
+    return text if text and _BREAK.search(text) is None and text.isprintable() else repr(text)
 
 
 class SceneError(ValueError):
     """A scene value that cannot be simulated. The message names key, value, problem and
-    fix; each is an attribute too, so that a caller can reword one without parsing."""
+    fix; each is an attribute too, so that a caller can reword one without parsing. The
+    message is one line whatever the key holds (a user's key is quoted if it holds a line
+    break)."""
 
     def __init__(self, key: str, value: object, problem: str, fix: str) -> None:
         self.key = key
         self.value = value
         self.problem = problem
         self.fix = fix
-        super().__init__(f"{key} = {value!r}: {problem}; {fix}")
+        super().__init__(f"{shown_key(key)} = {value!r}: {one_line(problem)}; {one_line(fix)}")
 
 
 class RunError(RuntimeError):
@@ -29,25 +48,37 @@ class RunError(RuntimeError):
         super().__init__(f"{message}{where}")
 
 
-def read_input(path: str | Path, key: str = "scene file", kind: str = "scene") -> str:
-    """The text of an input file, or a SceneError naming ``key``, the path and the fix.
-
-    Checked before reading: a FIFO would block until some writer appears and a device
-    may never end, so only regular files are read. TOML must be UTF-8."""
+def check_regular_file(path: str | Path, key: str, fix: str, *, directory_ok: bool = False,
+                       error: type[SceneError] = SceneError) -> int:
+    """The ``st_mode`` of an input path that is a regular file (or, with ``directory_ok``,
+    a directory), else ``error`` naming ``key``, the path and what it is instead. A FIFO
+    would block until some writer appears and a device may never end, so neither is
+    read; their permissions are not the problem and the message does not say they are."""
     p = Path(path)
-    fix = f"give the path of a {kind} TOML file"
     try:
         mode = p.stat().st_mode
     except FileNotFoundError:
-        raise SceneError(key, str(p), "does not exist", fix) from None
+        what = f"is a symbolic link to {p.readlink()}, which does not exist" if p.is_symlink() else "does not exist"
+        raise error(key, str(p), what, fix) from None
     except OSError as exc:
-        raise SceneError(key, str(p), f"cannot be read ({exc.strerror})", fix) from None
+        raise error(key, str(p), f"cannot be read ({exc.strerror})", fix) from None
     except ValueError:  # a NUL byte, which no path holds
-        raise SceneError(key, str(p), "holds a NUL byte", fix) from None
-    if stat.S_ISDIR(mode):
-        raise SceneError(key, str(p), "is a directory", fix)
-    if not stat.S_ISREG(mode):
-        raise SceneError(key, str(p), "is not a regular file (a FIFO, socket or device)", fix)
+        raise error(key, str(p), "holds a NUL byte", fix) from None
+    if stat.S_ISDIR(mode) and not directory_ok:
+        raise error(key, str(p), "is a directory", fix)
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        kind = "a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode) else "a device"
+        raise error(key, str(p), f"is not a regular file ({kind}, which is not read: it may never end)", fix)
+    return mode
+
+
+def read_input(path: str | Path, key: str = "scene file", kind: str = "scene") -> str:
+    """The text of an input file, or a SceneError naming ``key``, the path and the fix.
+
+    Checked before reading (:func:`check_regular_file`): only regular files are read.
+    TOML must be UTF-8."""
+    p = Path(path)
+    check_regular_file(p, key, f"give the path of a {kind} TOML file")
     try:
         data = p.read_bytes()
     except OSError as exc:

@@ -33,7 +33,6 @@ import fcntl
 import functools
 import hashlib
 import json
-import math
 import os
 import platform
 import shlex
@@ -387,19 +386,3 @@ def load_summary(directory: str | Path) -> dict[str, Any] | None:
         return None
     data: dict[str, Any] = json.loads(p.read_text())
     return data
-
-
-def finite_or_null(values: dict[str, Any], reasons: dict[str, str]) -> dict[str, Any]:
-    """``values`` with every non-finite float replaced by None and its reason recorded in
-    ``null_reasons`` (strict JSON has no NaN)."""
-    out: dict[str, Any] = {}
-    why: dict[str, str] = {}
-    for k, v in values.items():
-        if isinstance(v, float) and not math.isfinite(v):
-            out[k] = None
-            why[k] = reasons.get(k, reasons.get("*", "not defined for this run"))
-        else:
-            out[k] = v
-    if why:
-        out["null_reasons"] = why
-    return out

@@ -81,7 +81,12 @@ def test_smoke_reproduction_writes_figures_and_report(tmp_path: Path) -> None:
     for i in range(1, 8):
         for ext in ("png", "pdf"):
             assert (tmp_path / f"fig{i}.{ext}").stat().st_size > 1000
-    data = json.loads((tmp_path / "report.json").read_text())
+    # strict JSON: a NaN or Infinity token fails the parse; a null says why
+    data = json.loads((tmp_path / "report.json").read_text(),
+                      parse_constant=lambda token: pytest.fail(f"report.json holds {token}"))
+    for rec in data["gamma_c"]:
+        assert all(k in rec.get("null_reasons", {}) for k in ("gamma_c_err", "gamma_c_seed_err", "ratio")
+                   if k in rec and rec[k] is None)
     for key in ("C0", "C0_err", "gamma_c", "scaling_law", "parameters", "versions", "wall_time_s",
                 "stiffness_sensitivity", "E_gamma_loglog_slope", "local_exponents", "trends", "scaling_law_ranges",
                 "state_equation_residuals"):

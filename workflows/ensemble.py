@@ -31,13 +31,19 @@ from typing import Any
 import numpy as np
 
 from selfprop.errors import SceneError
-from selfprop.files import write_json
+from selfprop.files import finite_or_null, write_json
 from selfprop.rundir import LOCK_NAME, RunDir, locked, scene_identity
 from selfprop.scene import SEED_MAX, Scene, scene_from_dict
 
 #: what an ensemble reports by default: the energy, |M| and the order parameter
 QUANTITIES = ("E", "abs_M", "order")
 ENSEMBLE_JSON = "ensemble.json"
+#: most seeds of one ensemble: each is a run, validated (its initial state made) before the first
+#: starts, and more would not sharpen the mean's error by much (1/sqrt(K))
+MAX_SEEDS = 1000
+#: why a number of ensemble.json is null
+NULL_REASON = ("not defined for these runs: the seeds' summaries give it in fewer than the two runs a spread "
+               "needs, or not at all")
 _SEED_DIR = re.compile(r"seed-[0-9]+")
 
 
@@ -87,6 +93,9 @@ def parse_seed_count(value: str | int) -> int:
     if k < 2:
         raise SceneError("--seeds", k, "must be >= 2 (one run has no spread across seeds)",
                          "give --seeds 2 or more, or leave it out for one run")
+    if k > MAX_SEEDS:
+        raise SceneError("--seeds", k, f"is more than {MAX_SEEDS} runs (the seed error shrinks as 1/sqrt(K): "
+                         f"{MAX_SEEDS} seeds already give it to 3 %)", f"give at most --seeds {MAX_SEEDS}")
     return k
 
 
@@ -94,6 +103,9 @@ def seed_scenes(scene: Scene, k: int) -> list[Scene]:
     """The scene at seeds S .. S+K-1, each validated."""
     first = scene.disks.seed
     last = first + k - 1
+    if k > SEED_MAX:
+        raise SceneError("--seeds", k, f"is more seeds than LAMMPS's range 1..{SEED_MAX} holds",
+                         f"give at most --seeds {MAX_SEEDS}")
     if last > SEED_MAX:
         raise SceneError("--seeds", k, f"takes disks.seed from {first} to {last}, beyond LAMMPS's range "
                          f"1..{SEED_MAX}", f"lower disks.seed to at most {SEED_MAX - k + 1}, or give fewer seeds")
@@ -141,8 +153,12 @@ def run_ensemble(scene: Scene, directory: str | Path, k: int, *, np_ranks: int =
     scenes = seed_scenes(scene, k)
     check_ensemble_dir(directory, force=force)
     check_scene(scene, np_ranks, "run it with --np 1, or pick another drive.driver")
-    for sc in scenes:
-        preflight(sc)
+    # the preflight's head-on overlap depends on the fastest initial disk: the same at every
+    # seed (init_speed) but for two_vortices, whose speeds follow the seed's positions
+    per_seed = scene.disks.init_velocity == "two_vortices"
+    for i, sc in enumerate(scenes):
+        if per_seed or i == 0:
+            preflight(sc)
         RunDir(seed_dir(directory, sc.disks.seed), scene_identity(sc, template_dirs)).check(force=force)
     summaries = []
     with locked(directory, "-o", "ensemble"):
@@ -163,19 +179,8 @@ def run_ensemble(scene: Scene, directory: str | Path, k: int, *, np_ranks: int =
                           "steady": summ.get("steady", True), "phase": summ.get("phase")}
                          for s, summ in zip(seeds, summaries, strict=True)],
         }
-        write_json(directory / ENSEMBLE_JSON, _strict(result))
+        write_json(directory / ENSEMBLE_JSON, finite_or_null(result, {"*": NULL_REASON}))
     return result
-
-
-def _strict(x: Any) -> Any:
-    """NaN as null: ensemble.json is strict JSON like summary.json."""
-    if isinstance(x, dict):
-        return {k: _strict(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_strict(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def table_lines(result: dict[str, Any]) -> list[str]:

@@ -11,6 +11,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from selfprop.files import finite_or_null, write_json
+
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from selfprop.cli import _writable_dir
@@ -47,7 +49,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print(f"machine: {m['nproc']} cores, load average {m['loadavg'][0]:.1f} -> {m['loadavg_end'][0]:.1f}, "
           f"python {m['python']}, lammps {m['lammps']}{speed}")
     if keep:
-        (workdir / "bench.json").write_text(json.dumps(out, indent=2, default=str) + "\n")
+        write_json(workdir / "bench.json", finite_or_null(json.loads(json.dumps(out, default=str)),
+                                                          {"*": "not measured in this run"}))
         (workdir / "bench.md").write_text("\n".join(texts))
         print(f"figures in {workdir / 'bench.json'} and {workdir / 'bench.md'}", file=sys.stderr)
     return 0

@@ -63,6 +63,7 @@ from selfprop.analysis.verdict import exclusion_note, judge_table
 from selfprop.deck import LOG_NAME, render_deck, write_deck
 from selfprop.engine import open_lammps
 from selfprop.errors import RunError
+from selfprop.files import NULL_REASONS, finite_or_null, write_json
 from selfprop.run import run_in, run_scene
 from selfprop.rundir import DECK_NAME, RunDir, identity, physics_of, scene_identity
 from selfprop.scene import Scene, scene_from_dict, tc_undamped
@@ -360,7 +361,9 @@ def measure_costs(runs: dict[str, tuple[Scene, Path]], directory: Path, cfg: Stu
     if cache.exists():
         stored = json.loads(cache.read_text())
         if stored.get("key") == key:
-            return dict(stored["costs"])
+            # a cost no timing gave is null there (strict JSON), NaN here as when it was measured
+            return {name: {k: math.nan if v is None else v for k, v in c.items() if k != NULL_REASONS}
+                    for name, c in stored["costs"].items()}
     cases = []
     for name, (scene, run_dir) in runs.items():
         d = directory / name
@@ -376,7 +379,7 @@ def measure_costs(runs: dict[str, tuple[Scene, Path]], directory: Path, cfg: Stu
         finite = [c for c in per_time if math.isfinite(c)] or [math.nan]
         costs[name] = {"cost_per_time": median(per_time), "cost_per_time_lo": min(finite),
                        "cost_per_time_hi": max(finite), "cost_per_disk_time": median(per_time) / scene.N}
-    cache.write_text(json.dumps({"key": key, "costs": costs}, indent=2) + "\n")
+    write_json(cache, finite_or_null({"key": key, "costs": costs}, {"*": "no repeat of this timing was finite"}))
     return costs
 
 
@@ -832,8 +835,9 @@ def run_study(directory: str | Path, cfg: StudyConfig = FULL, *, jobs: int = 1,
     )
     plot(table, list(cfg.state_points), files["plot"], cfg.tolerance)
     wall = time.perf_counter() - t0
-    files["json"].write_text(json.dumps(
-        {"config": cfg.to_dict(), "rule": rule, "rule_text": text, "wall_s": wall}, indent=2, default=str) + "\n")
+    record = json.loads(json.dumps({"config": cfg.to_dict(), "rule": rule, "rule_text": text, "wall_s": wall},
+                                   default=str))
+    write_json(files["json"], finite_or_null(record, {"*": "not measured: no run of this rule gave a finite value"}))
     return StudyResult(out, table, coll, states, rule, cfg, wall, files)
 
 

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from selfprop.files import finite_or_null, write_json
 from selfprop.scene import Scene, scene_from_dict
 
 #: the common scene of docs/explorations.md, with the prepared two-vortex state
@@ -309,7 +310,8 @@ def run_exploration(out: str | Path, aspects: Sequence[float] = (1, 2, 3), seeds
     figs += _frames_figure(curves, out / "figures" / "vortex-count")
     result = {"t_end": t_end, "hold": HOLD, "dump_every": DUMP_EVERY, "runs": rows, "by_aspect": summary_by_aspect,
               "wall_time_s": time.perf_counter() - t0, "figures": [str(p) for p in figs]}
-    (out / "results.json").write_text(json.dumps(result, indent=1) + "\n")
+    write_json(out / "results.json",
+               finite_or_null(result, {"*": "not defined for this run (no vortex or too few frames)"}))
     (out / "results.md").write_text(report_table(rows, summary_by_aspect))
     return result
 

@@ -61,7 +61,7 @@ from selfprop.analysis.study_figures import (
     step_dir,
 )
 from selfprop.deck import provenance
-from selfprop.files import write_json
+from selfprop.files import finite_or_null, write_json
 from selfprop.mapping import to_lammps
 from selfprop.scene import DEFAULT_DT_FRACTION
 from selfprop.workflows.refine import run_refined
@@ -229,6 +229,19 @@ def smoke_plan() -> Plan:
     return plan
 
 
+#: why a number of report.json is null (strict JSON has no NaN), by its key in a record
+REPORT_NULL_REASONS = {
+    "gamma_c_err": "no error bar: no crossing inside the swept range (found = false: gamma_c is a bound), "
+                   "or none from the chains that found one",
+    "gamma_c_first": "the order parameter does not cross the threshold along this leg (found = false)",
+    "gamma_c_seed_err": "fewer than two seeds found a crossing: no spread across seeds",
+    "gamma_c_fit_err": "no chain found a crossing, so no fit error",
+    "ratio": "fewer than two seeds found a crossing: no spread to set against the chains' errors",
+    "gamma_c_found_mean": "no chain found a crossing inside the swept range",
+    "*": "not defined at this resolution (too few runs or points give it)",
+}
+
+
 def reproduce(mode: str, out: str | Path, *, force: bool = False, workers: int | None = None,
               scheduler: str | None = None, progress: bool = True, movie: bool = False,
               plan: Plan | None = None) -> dict[str, Any]:
@@ -285,7 +298,7 @@ def reproduce(mode: str, out: str | Path, *, force: bool = False, workers: int |
                                   "analysis_and_figures": t_total - t_build - t_engine,
                                   **{f"lammps_{name}_{part}": c[f"lammps_{part}_s"] for name, c in by_sweep.items()
                                      for part in ("coarse", "refined")}}
-    write_json(out / "report.json", report)
+    write_json(out / "report.json", finite_or_null(report, REPORT_NULL_REASONS))
     (out / "report.md").write_text(report_markdown(report))
     return report
 
