@@ -43,7 +43,9 @@ from __future__ import annotations
 import bz2
 import gzip
 import io
+import itertools
 import lzma
+import math
 import mmap
 import warnings
 from collections.abc import Callable, Iterator
@@ -58,6 +60,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from selfprop.analysis.errors import InputError, TruncatedDumpWarning
+from selfprop.errors import check_regular_file
 
 ENGINES = ("columnar", "mdanalysis")
 
@@ -204,14 +207,11 @@ def check_columns(path: Path, columns: tuple[str, ...]) -> None:
 def scan_dump(path: str | Path) -> DumpIndex:
     """Index the complete frames of a dump (one pass; warns if the last frame was cut off)."""
     p = Path(path)
+    if check_regular_file(p, "dump file", "give the path of a LAMMPS dump custom file or of a run directory",
+                          directory_ok=True, error=InputError) and p.is_dir():
+        raise _problem(p, "is a directory", "give the dump file inside it, or pass the directory to 'selfprop analyze'")
     try:
         fh = open(p, "rb")
-    except FileNotFoundError:
-        raise _problem(p, "does not exist",
-                       "give the path of a LAMMPS dump custom file or of a run directory") from None
-    except IsADirectoryError:
-        raise _problem(p, "is a directory",
-                       "give the dump file inside it, or pass the directory to 'selfprop analyze'") from None
     except OSError as exc:
         raise _problem(p, f"cannot be read ({exc.strerror})", "check its permissions") from None
     with fh:
@@ -230,6 +230,7 @@ def scan_dump(path: str | Path) -> DumpIndex:
         raise _problem(p, f"holds no complete frame ({reason})",
                        "the run stopped before its first dump finished; rerun it or use a longer run")
     check_columns(p, frames[0].columns)
+    _check_steps(p, frames, packed)
     if truncated:
         last = frames[-1]
         warnings.warn(
@@ -393,6 +394,7 @@ def _read_header(p: Path, mm: _Lines, pos: int) -> HeaderTuple | str:
     n_atoms: int | None = None
     bounds: list[tuple[float, float]] = []
     boundary: tuple[str, ...] = ("pp", "pp", "pp")
+    tilted = False
     while True:
         raw = mm.readline()
         if not raw.endswith(b"\n"):
@@ -430,13 +432,44 @@ def _read_header(p: Path, mm: _Lines, pos: int) -> HeaderTuple | str:
                 n_atoms = int(values[0][0])
             elif key == "BOX BOUNDS":
                 words = item.split()[2:]
-                if "xy" in words:
-                    raise _problem(p, "has a triclinic box", "the disk observables need an orthogonal box")
-                boundary = tuple(words) if words else boundary
+                tilted = "xy" in words
+                boundary = tuple(w for w in words if w not in ("xy", "xz", "yz")) or boundary
                 bounds = [(float(v[0]), float(v[1])) for v in values]
         except (ValueError, IndexError):
             raise _problem(p, f"has an unreadable {key} value {values!r} at byte {pos}",
                            "the file is damaged; cut it before that frame") from None
+        if key == "BOX BOUNDS":
+            # a valid dump of a box this analysis does not handle, not a damaged one
+            if tilted:
+                raise _problem(p, f"has a triclinic (tilted) box at step {step}: the disk observables (walls, "
+                                  "profiles, the velocity field) are defined on an orthogonal box only",
+                               "analyse a run in an orthogonal box (a region block without tilt factors)")
+            _check_box(p, step, bounds)
+
+
+def _check_box(p: Path, step: int | None, bounds: list[tuple[float, float]]) -> None:
+    """Refuse a box side that is inverted, of zero width or not finite: every position,
+    profile and density of the frame would divide by it."""
+    for axis, (lo, hi) in zip("xy", bounds, strict=False):
+        if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
+            what = "not finite" if not (math.isfinite(lo) and math.isfinite(hi)) else \
+                "of zero width" if hi == lo else "inverted"
+            raise _problem(p, f"has a box that is {what} at step {step}: {axis} runs from {lo:g} to {hi:g}",
+                           f"give a dump whose BOX BOUNDS have {axis}lo < {axis}hi (the file is damaged, or "
+                           "not written by LAMMPS)")
+
+
+def _check_steps(p: Path, frames: list[FrameHeader], packed: str | None) -> None:
+    """Refuse a dump whose timesteps go back or repeat: a second run appended to the file
+    (``dump_modify append``, or ``cat``) would be read as one series, its times folded."""
+    for prev, h in itertools.pairwise(frames):
+        if h.step <= prev.step:
+            where = f"byte {h.start}" + (" of the decompressed text" if packed else "")
+            cut = (f"cut it there (head -c {h.start} FILE > first.lammpstrj; tail -c +{h.start + 1} FILE > "
+                   "second.lammpstrj)") if packed is None else "decompress it and cut it there"
+            raise _problem(p, f"goes back in time: the frame at {where} has step {h.step} after step {prev.step}, "
+                              "so a second run was appended to it",
+                           f"analyse each run on its own: {cut}")
 
 
 # ------------------------------------------------------------------------ reading

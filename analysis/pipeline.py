@@ -37,13 +37,23 @@ import pandas as pd
 
 from selfprop.analysis import figures
 from selfprop.analysis import observables as ob
-from selfprop.analysis.dump import COMPRESSIONS, DumpIndex, Frame, compression, iter_frames, read_frame, scan_dump
+from selfprop.analysis.dump import (
+    COMPRESSIONS,
+    ENGINES,
+    DumpIndex,
+    Frame,
+    compression,
+    iter_frames,
+    read_frame,
+    scan_dump,
+)
 from selfprop.analysis.errors import ChangingSystemWarning, InputError
 from selfprop.analysis.stats import Estimate, mean_with_error
 from selfprop.analysis.steady import NOT_APPLICABLE, measurement_start, phase_rule_exclusions
 from selfprop.analysis.summary import window_averages
 from selfprop.analysis.vortices import find_vortices
-from selfprop.files import write_frame
+from selfprop.errors import check_regular_file
+from selfprop.files import check_path, write_frame
 from selfprop.rundir import THERMO_TABLES
 
 DUMP_PATTERNS = ("*.lammpstrj", "dump.*", "*.dump", *(f"*.lammpstrj.{z}" for z in ("gz", "bz2", "xz")))
@@ -72,6 +82,62 @@ class Overrides:
     columns: dict[str, str] = field(default_factory=dict)  # our name -> column of the thermo table
 
 
+#: the series a thermo column may be mapped onto (--column NAME=COLUMN)
+COLUMN_TARGETS = ("E", "KE", "M", "order", "step", "time")
+#: the radial density profile has bins of width R, at most this many (a radius far
+#: below the box's would otherwise ask for a profile of billions of bins)
+MAX_RADIAL_BINS = 10_000
+#: above this relative difference the log's kinetic energy and the dump's disagree
+KE_TOLERANCE = 0.02
+#: the time column and the time step agree within this relative difference (a log
+#: prints about 6 digits)
+DT_TOLERANCE = 1e-4
+
+
+def option_key(name: str, cli: bool) -> str:
+    """An option as the caller wrote it: ``--t-equil`` on the command line, ``t_equil`` in the API."""
+    return f"--{name.replace('_', '-')}" if cli else name
+
+
+def check_every(every: Any, key: str) -> int:
+    """``every``, the stride over dump frames (analyze and movie): an integer >= 1."""
+    if isinstance(every, bool) or not isinstance(every, int | np.integer):
+        raise InputError(key, every, "must be a whole number of frames", f"give e.g. {key} 2")
+    if every < 1:
+        raise InputError(key, int(every), "must be >= 1", "use 1 to read every frame, K for every K-th")
+    return int(every)
+
+
+def check_options(over: Overrides | None, every: Any = 1, *, cli: bool = False) -> Overrides:
+    """The one check of the analysis options, for ``selfprop analyze`` (and ``movie``: R,
+    dt) and for :func:`selfprop.analyze`, before any file is read: Y, R, m and dt > 0,
+    t_equil, gamma and a >= 0, each a finite number within the model's magnitudes
+    (selfprop.scene), ``every`` >= 1, ``columns`` mapping known names onto column names."""
+    from selfprop.scene import _number
+
+    check_every(every, option_key("every", cli))
+    over = over if over is not None else Overrides()
+    if not isinstance(over, Overrides):
+        raise InputError("over", over, "is not an Overrides", "give selfprop.analysis.pipeline.Overrides(...)")
+    for name in ("Y", "R", "m", "dt", "t_equil", "gamma", "a"):
+        val = getattr(over, name)
+        if val is not None:
+            positive = name in ("Y", "R", "m", "dt")
+            _number(option_key(name, cli), val, positive=positive, nonneg=not positive)
+    if not isinstance(over.columns, dict):
+        raise InputError(option_key("columns", cli), over.columns, "must map a series onto a thermo column",
+                         'give e.g. {"E": "TotEng"}')
+    for ours, theirs in over.columns.items():
+        if ours not in COLUMN_TARGETS:
+            raise InputError("--column" if cli else "columns", f"{ours}={theirs}",
+                             f"maps onto {ours!r}, which the analysis does not use",
+                             f"map onto one of {', '.join(COLUMN_TARGETS)}")
+        if not isinstance(theirs, str) or not theirs:
+            raise InputError("--column" if cli else "columns", f"{ours}={theirs}", "names no column",
+                             "give the column's name, e.g. E=TotEng")
+    return over
+
+
 @dataclass
 class RunParams:
     N: int | None = None
@@ -84,6 +150,8 @@ class RunParams:
     a: float | None = None
     dt: float | None = None
     t_equil: float = 0.0
+    #: where m comes from: "dump" (its mass column), "scene.json", "option" (--m) or "assumed" (m = 1)
+    m_source: str = "assumed"
     walls: tuple[bool, bool] | None = None
     boundary: tuple[str, str] | None = None  # LAMMPS's flags of the x and y edges, where a file says them
     n_changes: bool = False  # the dump's N is not the same in every frame
@@ -116,12 +184,18 @@ def sniff(path: Path) -> str:
         return "parquet"
     packed = compression(path)
     if packed is not None:
+        inner = b""
         try:
             with COMPRESSIONS[packed][1](path) as fh:
-                inner = fh.read(5)
-        except (OSError, EOFError):
-            return "binary"
-        return "dump" if inner == b"ITEM:" else "compressed"
+                # read1: what the decompressor has before a cut, which read() would discard
+                while len(inner) < 5 and (chunk := fh.read1(5 - len(inner))):  # type: ignore[attr-defined]
+                    inner += chunk
+        except EOFError:  # cut off: judged by what came before the cut
+            if not inner:
+                return "cut-off"
+        except OSError:
+            return "damaged"
+        return "dump" if inner.startswith(b"ITEM:"[: len(inner)]) and inner else "compressed"
     if head.startswith(b"ITEM:"):
         return "dump"
     try:
@@ -195,6 +269,11 @@ def classify(path: Path) -> str:
     if kind == "binary":
         raise InputError(named, str(path), f"is not text ({_first_binary(path)}), so it is not a LAMMPS log, "
                          "a text dump or a CSV table", fix)
+    if kind in ("cut-off", "damaged"):
+        how = ("is cut off before the first bytes of its text: the stream ends early" if kind == "cut-off"
+               else "cannot be decompressed: its compressed stream is damaged")
+        raise InputError(named, str(path), f"is {compression(path)}-compressed but {how}",
+                         "the file was cut short while it was written or copied; write or copy it again")
     if kind == "compressed":
         raise InputError(named, str(path), f"is {compression(path)}-compressed but holds no LAMMPS dump "
                          "(its text does not start with 'ITEM:')", "decompress it and give the file it holds")
@@ -212,20 +291,13 @@ def classify(path: Path) -> str:
     return kind
 
 
-def _unreadable(path: Path, what: str) -> InputError:
-    if not path.exists():
-        return InputError(what, str(path), "does not exist",
-                          "give a run directory, a LAMMPS log, a thermo table (.parquet/.csv) or a dump file")
-    return InputError(what, str(path), "cannot be read", "check its permissions")
-
-
 def locate(arg: str | Path) -> RunInputs:
     """Find what one command-line input holds; raise InputError if it holds nothing usable."""
-    p = Path(arg)
+    p = check_path("input", arg)
+    check_regular_file(p, "input", "give a run directory, a LAMMPS log, a thermo table (.parquet/.csv) or a dump file",
+                       directory_ok=True, error=InputError)
     if p.is_dir():
         return _locate_dir(p)
-    if not p.is_file():
-        raise _unreadable(p, "input")
     try:
         with open(p, "rb") as fh:
             fh.read(1)
@@ -276,12 +348,15 @@ def _locate_dir(d: Path) -> RunInputs:
         raise InputError("thermo table", str(tables[0]), f"holds a {sniff(tables[0])} file, not a table",
                          "rerun the run that wrote it, or remove it")
     run.thermo = tables[0] if tables else run.log
-    dumps = sorted({q for pat in DUMP_PATTERNS for q in d.glob(pat) if q.is_file() and not q.name.endswith(".tmp")})
+    # a FIFO or a device of a dump's name is named as such (scan_dump), not passed over
+    dumps = sorted({q for pat in DUMP_PATTERNS for q in d.glob(pat)
+                    if q.exists() and not q.is_dir() and not q.name.endswith(".tmp")})
     if len(dumps) > 1:
         names = ", ".join(q.name for q in dumps)
         raise InputError("run directory", str(d), f"holds several dumps ({names})",
                          "pass the dump file you mean instead of the directory")
     if dumps:
+        check_regular_file(dumps[0], "dump file", _FIX_BY_KIND["dump file"], error=InputError)
         if classify(dumps[0]) != "dump":
             raise InputError("dump file", str(dumps[0]), "does not start with 'ITEM: TIMESTEP'",
                              _FIX_BY_KIND["dump file"])
@@ -325,7 +400,29 @@ def _log_facts(log: Path) -> dict[str, Any]:
     field_fix = re.search(r"^\s*fix\s+\S+\s+\S+\s+(gravity)\b", text, re.MULTILINE)
     if field_fix:
         facts["field"] = f"fix {field_fix.group(1)}"
+    crash = log_crash(text)
+    if crash is not None:
+        facts["crash"] = crash
+    units = re.findall(r"^\s*units\s+(\S+)", text, re.MULTILINE)
+    norm = re.findall(r"^\s*thermo_modify\s.*\bnorm\s+(yes|no)\b", text, re.MULTILINE)
+    # thermo_modify norm: extensive quantities per atom; LAMMPS's default for lj units
+    facts["norm"] = norm[-1] == "yes" if norm else (units[-1] if units else "lj") == "lj"
     return facts
+
+
+_ERROR_LINE = re.compile(r"^ERROR(?: on proc \d+)?:.*$", re.MULTILINE)
+
+
+def log_crash(text: str) -> str | None:
+    """LAMMPS's ERROR line when a log ends with one (the run stopped there: no ``Total
+    wall time`` after it), else None."""
+    errors = list(_ERROR_LINE.finditer(text))
+    if not errors:
+        return None
+    last = errors[-1]
+    if "Total wall time" in text[last.end():]:
+        return None  # an error caught and passed over (a later run completed)
+    return " ".join(last.group(0).split())
 
 
 def _scene_boundary(flags: str) -> tuple[str, str]:
@@ -385,7 +482,8 @@ def resolve_params(run: RunInputs, over: Overrides) -> RunParams:
             if "xhi" in der:
                 p.lx, p.ly = float(der["xhi"]) - float(der["xlo"]), float(der["yhi"]) - float(der["ylo"])
             p.R = float(disks.get("R", p.R))
-            p.m = float(der.get("mass", disks.get("m", p.m)))
+            if "mass" in der or "m" in disks:
+                p.m, p.m_source = float(der.get("mass", disks.get("m", p.m))), "scene.json"
             p.Y = float(contact["Y"]) if "Y" in contact else None
             g = contact.get("gamma_n") if contact.get("gamma_n") is not None else contact.get("gamma")
             p.gamma = float(g) if g is not None else None
@@ -430,10 +528,14 @@ def resolve_params(run: RunInputs, over: Overrides) -> RunParams:
         if changes:
             warnings.warn(f"{idx.path}: {'; '.join(changes)}: N and C are those of the last frame, frames.csv "
                           "has N per frame, and the phase rule does not apply", ChangingSystemWarning, stacklevel=2)
+    if run.dump is not None and "mass" in run.dump.columns:
+        p.m_source = "dump"
     for name in ("Y", "R", "m", "dt", "t_equil", "gamma", "a"):
         val = getattr(over, name)
         if val is not None:
             setattr(p, name, float(val))
+    if over.m is not None and p.m_source != "dump":
+        p.m_source = "option"
     return p
 
 
@@ -511,7 +613,7 @@ def grid_shape(lx: float, ly: float, R: float) -> tuple[int, int]:
 
 def radial_edges(lx: float, ly: float, R: float) -> np.ndarray:
     rmax = 0.5 * math.hypot(lx, ly)
-    return np.linspace(0.0, rmax, max(2, math.ceil(rmax / R)) + 1)
+    return np.linspace(0.0, rmax, min(MAX_RADIAL_BINS, max(2, math.ceil(rmax / R))) + 1)
 
 
 def corr_edges(lx: float, ly: float, R: float) -> np.ndarray:
@@ -610,6 +712,35 @@ def _title(params: RunParams, frame: Frame | None = None) -> str:
     return ", ".join(parts)
 
 
+def time_column_dt(thermo: pd.DataFrame | None) -> float | None:
+    """The time step a thermo table's own time and step columns give, when they give one
+    (two rows or more, and one dt throughout); None otherwise."""
+    if thermo is None or "time" not in thermo or "step" not in thermo or len(thermo) < 2:
+        return None
+    t, st = thermo["time"].to_numpy(float), thermo["step"].to_numpy(float)
+    ds = np.diff(st)
+    ok = ds > 0
+    if not ok.any():
+        return None
+    rates = np.diff(t)[ok] / ds[ok]
+    dt = float(np.median(rates))
+    if not (math.isfinite(dt) and dt > 0) or np.any(np.abs(rates - dt) > 1e-3 * dt):
+        return None  # a variable time step (fix dt/reset): times are the run's own, no one dt
+    return dt
+
+
+def check_radius(run: RunInputs, params: RunParams, over: Overrides) -> None:
+    """A disk radius the box can hold, before a frame is drawn or binned: --R far beyond
+    the box would ask for overlaps of every pair (and a movie of one disk's edge)."""
+    if over.R is None or params.lx is None or params.ly is None:
+        return
+    side = min(params.lx, params.ly)
+    if over.R > side / 2:
+        raise InputError("--R", over.R, f"is more than half the side of {run.source}'s box "
+                         f"({params.lx:g} x {params.ly:g}): a disk would not fit in it",
+                         f"give the disks' radius, at most {side / 2:g}")
+
+
 @dataclass
 class Prepared:
     """What a run's analysis knows before its dump is read: the resolved parameters, the
@@ -626,7 +757,15 @@ def prepare(run: RunInputs, over: Overrides) -> Prepared:
     """Parameters, thermo table and time axis of ``run``; refuses what cannot be analysed
     before any frame is read."""
     params = resolve_params(run, over)
+    check_radius(run, params, over)
     thermo = load_thermo(run.thermo, over) if run.thermo is not None else None
+    dt_logged = time_column_dt(thermo)
+    if dt_logged is not None:
+        if over.dt is not None and abs(over.dt - dt_logged) > DT_TOLERANCE * dt_logged:
+            raise InputError("--dt", over.dt, f"disagrees with the time column of {run.thermo}, whose times advance "
+                             f"by {dt_logged:.6g} per step",
+                             "leave --dt out: the run's own times are used (and its dt reported)")
+        params.dt = dt_logged  # what the summary reports is what its times say
 
     def time_of(steps: np.ndarray) -> np.ndarray | None:
         """Thermo time, or step * dt."""
@@ -644,6 +783,10 @@ def prepare(run: RunInputs, over: Overrides) -> Prepared:
         raise InputError("--t-equil", params.t_equil, f"cannot be applied to {run.source}: its time step is unknown",
                          "give --dt (the run's timestep), or --t-equil 0")
     series_cols = [c for c in SERIES if thermo is not None and c in thermo]
+    if not series_cols and run.dump is not None and not run.dump.atom_counts.any():
+        raise InputError("dump file", str(run.dump.path), f"holds 0 atoms in every one of its {len(run.dump)} "
+                         "frames: nothing to measure",
+                         "give the dump of a run with disks in it (or its log, for the thermo series)")
     if thermo is not None and not series_cols and run.dump is None:
         raise InputError(
             "thermo table", str(run.thermo),
@@ -674,6 +817,47 @@ def read_frames(run: RunInputs, prep: Prepared, *, engine: str, every: int,
         dump_t = prep.time_of(frame_df["step"].to_numpy(float))
         frame_df.insert(1, "time", dump_t if dump_t is not None else frame_df["step"])
     return stats, frame_df, chosen
+
+
+def mass_notes(run: RunInputs, prep: Prepared, frame_df: pd.DataFrame) -> list[str]:
+    """What the kinetic energy of a dump without masses rests on: the mass assumed, and
+    whether the log's own KinEng (at the same steps) agrees with it."""
+    p = prep.params
+    if run.dump is None or p.m_source == "dump" or not len(frame_df) or "KE" not in frame_df:
+        return []
+    notes = []
+    if p.m_source == "assumed":
+        notes.append(f"{run.dump.path} has no mass column and nothing gives the mass: m = {p.m:g} was assumed "
+                     "(the study's unit) for KE and E; give --m if the disks weigh otherwise")
+    th = prep.thermo
+    if th is None and run.log is not None:  # a dump given alone: the log beside it
+        try:
+            th = load_thermo(run.log, Overrides())
+        except InputError:
+            return notes
+    if th is None or "KinEng" not in th or "step" not in th:
+        return notes
+    logged = th.set_index("step")["KinEng"]
+    logged = logged[~logged.index.duplicated(keep="last")]
+    steps = frame_df["step"].to_numpy(np.int64)
+    common = np.intersect1d(steps, logged.index.to_numpy(np.int64))
+    if not common.size:
+        return notes
+    ke = frame_df.set_index("step").loc[common, "KE"].to_numpy(float)
+    kin = logged.loc[common].to_numpy(float)
+    ok = (ke > 0) & np.isfinite(kin)
+    if not ok.any():
+        return notes
+    ratio = float(np.median(kin[ok] / ke[ok]))
+    per_atom = ratio * float(frame_df.set_index("step").loc[common, "N"].to_numpy(float)[ok].mean())
+    normed = run.log_facts.get("norm", False)
+    implied = per_atom if normed else ratio
+    if abs(implied - 1.0) > KE_TOLERANCE:
+        how = " (per atom: thermo_modify norm)" if normed else ""
+        notes.append(f"the log's KinEng{how} is {implied:.4g} times the kinetic energy of {run.dump.path} at "
+                     f"m = {p.m:g} ({p.m_source}): the disks' mass is likely m = {p.m * implied:.4g}; give --m "
+                     f"{p.m * implied:.4g}")
+    return notes
 
 
 @dataclass
@@ -729,7 +913,18 @@ def window_summary(run: RunInputs, params: RunParams, w: Window) -> dict[str, An
         "gamma": params.gamma, "a": params.a, "Y": params.Y, "dt": params.dt,
         "time_axis": w.tcol, "t_start": float(t[w.start]), "t_end": float(t[-1]), "n_samples": len(t) - w.start,
     }
-    out.update(window_averages(w.rows))
+    if params.a is not None:
+        driven = params.a > 0
+    else:  # a foreign run: driven if its power average ever injects
+        driven = "P_in_avg" in w.series and bool((w.series["P_in_avg"].to_numpy(float) != 0).any())
+    out.update(window_averages(w.rows, driven=driven))
+    out["m"], out["m_source"] = params.m, params.m_source
+    crash = run.log_facts.get("crash")
+    out["crashed"] = crash is not None
+    if crash is not None:
+        out["crash"] = crash
+        out["warnings"] = [f"the run crashed: its log {run.log} ends with LAMMPS's {crash!r}; the series stop "
+                           "there", *out.get("warnings", [])]
     why_not = phase_rule_exclusions(n_changes=params.n_changes, box_changes=params.box_changes,
                                     boundary=params.boundary, field=run.log_facts.get("field"))
     if why_not:
@@ -818,6 +1013,9 @@ def analyze_run(
                            "thermo_file": str(run.thermo) if run.thermo else "",
                            "dump_file": str(run.dump.path) if run.dump else ""}
     out.update(window_summary(run, params, w))
+    notes = mass_notes(run, prep, frame_df)
+    if notes:
+        out["warnings"] = [*out.get("warnings", []), *notes]
 
     files: list[Path] = []
     steady = np.zeros(0, dtype=bool)
@@ -915,6 +1113,9 @@ def analyze(
 ) -> pd.DataFrame:
     """Analyse every input (each one run); write OUT/summary.parquet, OUT/summary.csv and
     OUT/<run>/ tables and figures; return the summary (one row per run)."""
+    over = check_options(over, every)
+    if engine not in ENGINES:
+        raise InputError("engine", engine, "is not a dump reader", f"use one of {', '.join(ENGINES)}")
     if not inputs:
         raise InputError("inputs", "[]", "is empty", "give at least one run directory or file")
     runs = [locate(a) for a in inputs]  # every input is checked before any work

@@ -4,6 +4,7 @@ its own conftest.py, and two modules named conftest shadow each other on sys.pat
 * :func:`run_scene_dict` -- a scene from a dict, rendered and run in a directory;
 * :func:`collide` -- a scene run with a per-step dump, read back as arrays;
 * :func:`run_deck` -- a hand-written deck run by the wheel's ``lmp`` (or ``mpirun``).
+* :func:`renumbered` -- one dump frame repeated at increasing steps.
 """
 
 from __future__ import annotations
@@ -95,3 +96,10 @@ def run_deck(text: str, directory: Path, *, np_ranks: int = 1, timeout: float = 
     if proc.returncode != 0:
         raise RuntimeError(f"lmp failed ({proc.returncode}): {proc.stdout[-2000:]}{proc.stderr[-2000:]}{log[-2000:]}")
     return log
+
+
+def renumbered(frame: bytes, n: int) -> bytes:
+    """``frame`` n times, at steps 0, 10, 20, ...: a dump whose time goes forward (one
+    whose steps repeat or go back is refused as two runs appended)."""
+    head, _, rest = frame.split(b"\n", 2)
+    return b"".join(b"%s\n%d\n%s" % (head, 10 * i, rest) for i in range(n))

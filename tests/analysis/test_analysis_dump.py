@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from simhelpers import renumbered
 
 from selfprop.analysis import observables as ob
 from selfprop.analysis.dump import iter_frames, read_frame, scan_dump
@@ -230,8 +231,8 @@ def test_memory_does_not_grow_with_the_number_of_frames(gas_run: Path, tmp_path:
     idx = scan_dump(src)
     one = src.read_bytes()[idx.frames[0].start : idx.frames[0].end]
     short, long = tmp_path / "short.lammpstrj", tmp_path / "long.lammpstrj"
-    short.write_bytes(one * 5)
-    long.write_bytes(one * 100)
+    short.write_bytes(renumbered(one, 5))
+    long.write_bytes(renumbered(one, 100))
 
     def peak(path: Path) -> int:
         tracemalloc.start()

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
+from simhelpers import renumbered
 
 from selfprop.analysis import dump as dump_module
 from selfprop.analysis import figures
@@ -108,7 +109,7 @@ def test_a_gzipped_dump_is_streamed(gas_run: Path, tmp_path: Path) -> None:
     idx = scan_dump(src)
     one = src.read_bytes()[idx.frames[0].start : idx.frames[0].end]
     long = tmp_path / "long.gz"
-    long.write_bytes(gzip.compress(one * 1000))
+    long.write_bytes(gzip.compress(renumbered(one, 1000)))
     sum(1 for _ in iter_frames(src))  # imports and caches
     tracemalloc.start()
     n = sum(1 for _ in iter_frames(long))
