@@ -31,6 +31,48 @@ log = logging.getLogger(__name__)
 FORMATS = (".gif", ".mp4")
 #: arrows are drawn for at most this many disks (chosen once per movie), so big systems stay legible
 MAX_ARROWS = 2500
+#: the largest side of a frame in pixels (8K), and the most frames per second
+MAX_SIDE_PX = 7680
+MIN_SIDE_PX = 16
+MAX_FPS = 1000
+
+
+def check_movie_options(fps: Any, every: Any, width_px: Any, radius: Any, dt: Any) -> None:
+    """The one check of ``selfprop movie``'s options and of :func:`write_movie`'s
+    arguments, before any file is read or any canvas allocated: integers within their
+    bounds, radius and dt as the analysis checks them (:func:`~selfprop.analysis.pipeline.check_options`)."""
+    from selfprop.analysis.pipeline import Overrides, check_options
+
+    for key, value, lo, hi, example in (("--fps", fps, 1, MAX_FPS, 15),
+                                        ("--width", width_px, MIN_SIDE_PX, MAX_SIDE_PX, 640)):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(key, value, "must be a whole number", f"give e.g. {key} {example}")
+        if not lo <= value <= hi:
+            unit = " pixels" if key == "--width" else ""
+            raise InputError(key, value, f"is outside {lo}..{hi}{unit}", f"give e.g. {key} {example}")
+    check_options(Overrides(R=radius, dt=dt), every, cli=True)
+
+
+def _height(lx: float, ly: float, width_px: int) -> int:
+    """The frame's height in pixels: the box's aspect, rounded to an even number (yuv420p)."""
+    return max(2, 2 * round(width_px * ly / lx / 2))
+
+
+def check_canvas(source: str | Path, lx: float, ly: float, width_px: int, n_frames: int, gif: bool) -> None:
+    """Refuse a frame taller than MAX_SIDE_PX (a narrow box) and a GIF whose frames, all
+    kept until it is written, would not fit in the memory available."""
+    from selfprop.initial import available_memory
+
+    height = _height(lx, ly, width_px)
+    if height > MAX_SIDE_PX:
+        raise InputError("--width", width_px, f"gives frames {height} pixels tall for the {lx:g} x {ly:g} box of "
+                         f"{source}, more than {MAX_SIDE_PX}",
+                         f"give --width <= {max(MIN_SIDE_PX, int(MAX_SIDE_PX * lx / ly))}")
+    need = n_frames * width_px * height * 4
+    if gif and need > available_memory() // 2:
+        raise InputError("-o", "GIF", f"would keep {n_frames} frames of {width_px} x {height} pixels, "
+                         f"{need / 1e9:.3g} GB, until it is written: more than this machine has free",
+                         "write an .mp4 (it streams), or give a smaller --width or a larger --every")
 
 
 @dataclass(frozen=True)
@@ -60,7 +102,7 @@ def _figure(lx: float, ly: float, width_px: int, dpi: int) -> Any:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    height_px = max(2, 2 * round(width_px * ly / lx / 2))
+    height_px = _height(lx, ly, width_px)
     fig = Figure(figsize=(width_px / dpi, height_px / dpi), dpi=dpi)
     FigureCanvasAgg(fig)
     ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
@@ -126,30 +168,27 @@ def write_movie(source: str | Path, output: str | Path, *, fps: int = 15, every:
     under a temporary name and renamed when complete."""
     import matplotlib
 
-    from selfprop.analysis.pipeline import Overrides, locate, resolve_params
+    from selfprop.analysis.pipeline import Overrides, check_radius, locate, resolve_params
+    from selfprop.files import writable_file
 
-    out = Path(output)
+    out = writable_file(output, key="-o", force=force)
     if out.suffix.lower() not in FORMATS:
         raise InputError("-o", str(out), "is neither a .gif nor an .mp4 file", "end the name with .gif or .mp4")
-    if out.exists() and not force:
-        raise InputError("-o", str(out), "exists", "choose another name, or pass --force to replace it")
-    if fps < 1:
-        raise InputError("--fps", fps, "must be >= 1", "give e.g. --fps 15")
-    if every < 1:
-        raise InputError("--every", every, "must be >= 1", "use 1 for every frame, K for every K-th")
-    if width_px < 16:
-        raise InputError("--width", width_px, "is below 16 pixels", "give e.g. --width 640")
+    check_movie_options(fps, every, width_px, radius, dt)
     run = locate(source)
     if run.dump is None:
         raise InputError("movie input", str(source), "holds no dump",
                          "set [output] dump_every in the scene and run it again, or give a dump file")
-    params = resolve_params(run, Overrides(R=radius, dt=dt))
+    over = Overrides(R=radius, dt=dt)
+    params = resolve_params(run, over)
+    check_radius(run, params, over)
     index = run.dump
     n_frames = len(range(len(index))[::every])
     if n_frames == 0:
         raise InputError("movie input", str(source), "has an empty dump", "give a dump with at least one frame")
     first = index.frames[0]
     lx, ly = first.lengths
+    check_canvas(source, lx, ly, width_px, n_frames, out.suffix.lower() == ".gif")
     fig, ax = _figure(lx, ly, width_px, dpi)
     painter = _Painter(ax, params.R, params.dt)
     writer, rc = _writer(out.suffix.lower(), fps)

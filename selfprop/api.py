@@ -62,25 +62,45 @@ class RunResult:
         return cls(d, summary)
 
 
-def _scene(scene: Scene | str | Path) -> Scene:
+def _scene(scene: Scene | dict[str, Any] | str | Path) -> Scene:
+    """A scene given to the API, validated as the command line validates a scene file:
+    a ``Scene`` (checked again: its fields may have been changed since it was made), the
+    dict of a scene file, or the path of a scene TOML file or of a run's scene.json."""
+    from selfprop.scene import Scene, scene_from_dict
+
     if isinstance(scene, str | Path):
         from selfprop.cli import load_scene_file
 
         return load_scene_file(str(scene))
-    return scene
+    if isinstance(scene, Scene):
+        return scene_from_dict(scene.to_dict())
+    if isinstance(scene, dict):
+        return scene_from_dict(scene)
+    raise SceneError("scene", scene, f"is a {type(scene).__name__}, not a scene",
+                     "give a Scene (selfprop.load_scene), the dict of a scene file, or the path of a scene TOML file")
 
 
-def run(scene: Scene | str | Path, directory: str | Path, *, np_ranks: int = 1, force: bool = False,
-        templates: Sequence[str | Path] | None = None, progress: bool = True) -> RunResult:
-    """Run a scene (a ``Scene``, a scene TOML file or a run's scene.json) in ``directory``,
-    as ``selfprop run`` does: a directory holding this scene's finished run is reused, one
-    holding anything else is refused unless ``force``. ``progress``: the progress line on
-    stderr (plain lines when stderr is no terminal)."""
-    from selfprop.run import run_scene
+def run(scene: Scene | dict[str, Any] | str | Path, directory: str | Path, *, np_ranks: int = 1,
+        force: bool = False, templates: Sequence[str | Path] | None = None, progress: bool = True) -> RunResult:
+    """Run a scene (a ``Scene``, the dict of a scene file, a scene TOML file or a run's
+    scene.json) in ``directory``, as ``selfprop run`` does: a directory holding this
+    scene's finished run is reused, one holding anything else is refused unless
+    ``force``. ``progress``: the progress line on stderr (plain lines when stderr is no
+    terminal). Bad input raises SceneError (a ValueError) before anything runs."""
+    from selfprop.files import check_path, writable_dir
+    from selfprop.run import output_bytes, run_scene
 
-    summary = run_scene(_scene(scene), directory, np_ranks=np_ranks, force=force, progress=progress,
-                        template_dirs=[Path(t) for t in templates] if templates else None)
-    return RunResult(Path(directory), summary)
+    sc = _scene(scene)
+    _ranks(np_ranks)
+    out = writable_dir(directory, need_bytes=output_bytes(sc), key="directory")
+    dirs = [check_path("templates", t) for t in templates] if templates else None
+    summary = run_scene(sc, out, np_ranks=np_ranks, force=force, progress=progress, template_dirs=dirs)
+    return RunResult(out, summary)
+
+
+def _ranks(np_ranks: Any) -> None:
+    if isinstance(np_ranks, bool) or not isinstance(np_ranks, int) or np_ranks < 1:
+        raise SceneError("np_ranks", np_ranks, "must be an integer >= 1", "give the number of MPI ranks, e.g. 2")
 
 
 def sweep(spec: SweepSpec | dict[str, Any] | str | Path, directory: str | Path, *, workers: int | None = None,
@@ -89,13 +109,22 @@ def sweep(spec: SweepSpec | dict[str, Any] | str | Path, directory: str | Path, 
     """Run a sweep (a ``SweepSpec``, the dict of a sweep file, or a sweep TOML file) into
     ``directory``, as ``selfprop sweep`` does; the result's ``.table`` is sweep.parquet
     (one row per step, ``path`` its run directory), ``.failures`` the failed chains."""
+    from selfprop.files import writable_dir
+    from selfprop.workflows.options import check_scheduler, check_workers
     from selfprop.workflows.sweep import SweepSpec, load_sweep, run_sweep, sweep_from_dict
 
+    check_workers(workers)
+    _ranks(np_ranks)
     if isinstance(spec, str | Path):
         spec = load_sweep(spec)
-    elif not isinstance(spec, SweepSpec):
+    elif isinstance(spec, dict):
         spec = sweep_from_dict(spec)
-    return run_sweep(spec, directory, force=force, workers=workers, scheduler=scheduler, np_ranks=np_ranks,
+    elif not isinstance(spec, SweepSpec):
+        raise SceneError("spec", spec, f"is a {type(spec).__name__}, not a sweep",
+                         "give a SweepSpec, the dict of a sweep file, or the path of a sweep TOML file")
+    out = writable_dir(directory, key="directory")
+    check_scheduler(scheduler)
+    return run_sweep(spec, out, force=force, workers=workers, scheduler=scheduler, np_ranks=np_ranks,
                      progress=progress)
 
 
@@ -107,26 +136,38 @@ def analyze(inputs: str | Path | Sequence[str | Path], out: str | Path, *, figur
     (selfprop.analysis.pipeline.Overrides: Y, gamma, a, dt, R, t_equil, ...)."""
     import dataclasses
 
-    from selfprop.analysis.pipeline import Overrides
+    from selfprop.analysis.pipeline import Overrides, check_options
     from selfprop.analysis.pipeline import analyze as analyze_runs
+    from selfprop.files import writable_dir
 
     known = [f.name for f in dataclasses.fields(Overrides)]
     for key in overrides:
         if key not in known:
             raise SceneError(key, overrides[key], "is not an analysis parameter", f"give one of {', '.join(known)}")
-    items = [inputs] if isinstance(inputs, str | Path) else list(inputs)
-    return analyze_runs(items, out, over=Overrides(**overrides) if overrides else None, every=every,
-                        make_figures=figures)
+    over = check_options(Overrides(**overrides), every)
+    if isinstance(inputs, str | Path):
+        items: list[Any] = [inputs]
+    elif isinstance(inputs, Sequence):
+        items = list(inputs)
+    else:
+        raise SceneError("inputs", inputs, f"is a {type(inputs).__name__}, not a path or a list of paths",
+                         "give a run directory or file, or a list of them")
+    return analyze_runs(items, writable_dir(out, key="out"), over=over, every=every, make_figures=figures)
 
 
 def reproduce(mode: str, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
               force: bool = False, movie: bool = False, progress: bool = True) -> dict[str, Any]:
     """The study's experiments, as ``selfprop reproduce``: ``mode`` "quick" or "full";
     writes the figures, report.md and report.json to ``out``; returns the report."""
+    from selfprop.files import writable_dir
+    from selfprop.workflows.options import check_scheduler, check_workers
     from selfprop.workflows.studies.reproduce import reproduce as reproduce_study
 
     if mode not in ("quick", "full", "smoke"):  # before the output directory is made
         raise SceneError("mode", mode, "is not a reproduction", "give 'quick' (minutes) or 'full' (the study's)")
+    check_workers(workers)
+    check_scheduler(scheduler)
+    out = writable_dir(out, key="out")
     return reproduce_study(mode, out, force=force, workers=workers, scheduler=scheduler, progress=progress,
                            movie=movie)
 
@@ -138,8 +179,13 @@ def explore(out: str | Path, sections: Sequence[str] | None = None, *, workers: 
     of explore.json (each section's wall time; its numbers in OUT/SECTION/results.json)."""
     import sys
 
+    from selfprop.files import writable_dir
+    from selfprop.workflows.options import check_workers
     from selfprop.workflows.studies.explore import SECTIONS
     from selfprop.workflows.studies.explore import explore as run_explorations
+
+    check_workers(workers)
+    out = writable_dir(out, key="out")
 
     return run_explorations(out, list(SECTIONS if sections is None else sections), workers=workers, force=force,
                             progress=(lambda m: print(f"selfprop: {m}", file=sys.stderr, flush=True)) if progress

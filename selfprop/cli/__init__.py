@@ -11,16 +11,18 @@ import argparse
 import json
 import logging
 import os
+import re
 import shlex
-import shutil
 import subprocess
 import sys
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
-from selfprop.errors import RunError, SceneError, read_input
+from selfprop.errors import RunError, SceneError, one_line, read_input
+from selfprop.files import check_path
+from selfprop.files import writable_dir as _writable_dir
 
 if TYPE_CHECKING:
     from selfprop.scene import Scene
@@ -200,18 +202,6 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
-def check_path(key: str, path: str | Path) -> Path:
-    """A path given on the command line: it reaches the reproduce command of scene.json
-    and the terminal, so control characters (a newline, a NUL, an escape) are refused."""
-    text = str(path)
-    bad = next((c for c in text if ord(c) < 32 or ord(c) == 127), None)
-    if bad is not None:
-        raise SceneError(key, text, f"holds the control character {bad!r}", "give a path without control characters")
-    if text == "":
-        raise SceneError(key, text, "is empty", "give a path")
-    return Path(text)
-
-
 def _templates(args: argparse.Namespace) -> list[Path] | None:
     if getattr(args, "templates", None):
         d = check_path("--templates", args.templates)
@@ -219,36 +209,6 @@ def _templates(args: argparse.Namespace) -> list[Path] | None:
             raise SceneError("--templates", str(d), "is not a directory", "give a folder holding deck.lmp.j2 overrides")
         return [d]
     return None
-
-
-def _writable_dir(path: str | Path, need_bytes: int = 0, key: str = "-o") -> Path:
-    """Prove the output directory writable, and its disk roomy enough for ``need_bytes``,
-    without creating it: a refusal leaves no directory behind (the run creates it once
-    every check has passed). An existing directory gets a probe file, written and removed;
-    a missing one is judged by the nearest folder above it that exists."""
-    d = check_path(key, path)
-    fix = "choose a writable directory with free space"
-    if d.exists() and not d.is_dir():
-        raise SceneError(key, str(d), "is a file, not a directory", "give a directory (it is created if missing)")
-    base = next((a for a in (d.absolute(), *d.absolute().parents) if a.exists()), Path("/"))
-    if not base.is_dir():
-        raise SceneError(key, str(d), f"cannot be written (Not a directory): {base} is a file", fix)
-    probe = base / f".selfprop-write-test-{os.getpid()}"
-    try:
-        probe.write_bytes(b"x" * 4096)
-    except OSError as exc:
-        raise SceneError(key, str(d), f"cannot be written ({exc.strerror})", fix) from None
-    finally:
-        try:
-            probe.unlink(missing_ok=True)
-        except OSError:
-            pass  # it was never written
-    if need_bytes > 0:
-        free = shutil.disk_usage(base).free
-        if free < need_bytes:
-            raise SceneError(key, str(d), f"has {free / 1e6:.3g} MB free, and the run writes about "
-                             f"{need_bytes / 1e6:.3g} MB", "free some space there or " + fix)
-    return d
 
 
 USAGE = """\
@@ -313,11 +273,38 @@ FORCE_HELP = ("replace what selfprop wrote in the output directory (another scen
               "other files are kept")
 
 
+_BAD_VALUE = re.compile(r"argument (?:\S+/)?(\S+): invalid (\w+) value: (.*)")
+_BAD_CHOICE = re.compile(r"argument (?:\S+/)?(\S+): invalid choice: ('.*?'|\S+) \(choose from (.*)\)")
+_TYPE_WORDS = {"int": "is not a whole number", "float": "is not a number"}
+
+
+def usage_error(prog: str, message: str) -> str:
+    """An argparse complaint as one line: ``KEY = VALUE: problem; fix`` for a value of the
+    wrong type or outside the choices, else argparse's words and where the help is."""
+    command = prog.removeprefix("selfprop").strip() or "selfprop"
+    see = f"see selfprop {command} --help" if command != "selfprop" else "see selfprop --help"
+    m = _BAD_CHOICE.fullmatch(message)
+    if m:
+        return f"{m.group(1)} = {m.group(2)}: is not one of the choices; choose from {m.group(3)}"
+    m = _BAD_VALUE.fullmatch(message)
+    if m:
+        what = _TYPE_WORDS.get(m.group(2), f"is not a valid {m.group(2)}")
+        return f"{m.group(1)} = {m.group(3)}: {what}; {see}"
+    return f"{command}: {one_line(message)}; {see}"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, whose errors are one line like every other refusal (no usage block)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"selfprop: error: {usage_error(self.prog, message)}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from selfprop import __version__
 
-    p = argparse.ArgumentParser(prog="selfprop", description=USAGE, epilog=WORKFLOW,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = _Parser(prog="selfprop", description=USAGE, epilog=WORKFLOW,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"selfprop {__version__}")
     p.add_argument("-v", "--verbose", action="count", default=0, dest="verbosity",
                    help="progress lines (-v), and debugging detail (-vv)")

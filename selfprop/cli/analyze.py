@@ -26,26 +26,16 @@ def _column_map(items: list[str]) -> dict[str, str]:
         ours, sep, theirs = item.partition("=")
         if not sep or not ours or not theirs:
             raise InputError("--column", item, "is not NAME=COLUMN", "write e.g. --column E=TotEng")
-        if ours not in ("E", "KE", "M", "order", "step", "time"):
-            raise InputError("--column", item, f"maps onto {ours!r}, which the analysis does not use",
-                             "map onto one of E, KE, M, order, step, time")
-        out[ours] = theirs
+        out[ours] = theirs  # the names are checked with the other options (pipeline.check_options)
     return out
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from selfprop.analysis.pipeline import Overrides, analyze
+    from selfprop.analysis.pipeline import Overrides, analyze, check_options
     from selfprop.cli import _writable_dir
 
-    if args.every < 1:
-        raise InputError("--every", args.every, "must be >= 1", "use 1 to read every frame, K for every K-th")
-    for name in ("Y", "R", "m", "dt", "t_equil"):
-        val = getattr(args, name)
-        if val is not None and (not math.isfinite(val) or val < 0 or (val == 0 and name != "t_equil")):
-            flag = "--" + name.replace("_", "-")
-            raise InputError(flag, val, "must be a positive number", f"give e.g. {flag} 1")
-    over = Overrides(Y=args.Y, R=args.R, m=args.m, dt=args.dt, t_equil=args.t_equil, gamma=args.gamma, a=args.a,
-                     columns=_column_map(args.column or []))
+    over = check_options(Overrides(Y=args.Y, R=args.R, m=args.m, dt=args.dt, t_equil=args.t_equil, gamma=args.gamma,
+                                   a=args.a, columns=_column_map(args.column or [])), args.every, cli=True)
     out = _writable_dir(args.output)
     # a warning is one line like the errors, not Python's file:line report with its source line
     shown = warnings.formatwarning

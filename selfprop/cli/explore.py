@@ -10,8 +10,10 @@ from typing import Any
 def _cmd_explore(args: argparse.Namespace) -> int:
     from selfprop.api import explore
     from selfprop.cli import _writable_dir
+    from selfprop.workflows.options import check_workers
     from selfprop.workflows.studies.explore import SECTIONS
 
+    check_workers(args.workers, "--workers")
     out = _writable_dir(args.output)  # proves it writable without making it
     record = explore(out, args.sections or None, workers=args.workers, force=args.force)
     print((out / "explore.md").read_text(), end="")

@@ -6,30 +6,16 @@ import argparse
 from typing import Any
 
 
-def _check_scheduler(address: str | None) -> None:
-    """--scheduler needs dask.distributed, an optional dependency: say which extra."""
-    from selfprop.errors import SceneError
-
-    if address is None:
-        return
-    try:
-        import dask.distributed  # noqa: F401
-    except ImportError:
-        raise SceneError("--scheduler", address, "needs dask.distributed, which is not installed",
-                         'install the extra: pip install "selfprop[cluster]", or drop --scheduler '
-                         "for the local pool") from None
-
-
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from selfprop.cli import _writable_dir
     from selfprop.errors import SceneError
+    from selfprop.workflows.options import check_scheduler, check_workers
     from selfprop.workflows.sweep import build_chains, load_sweep, run_sweep
 
     if args.np < 1:
         raise SceneError("--np", args.np, "must be >= 1", "give the number of MPI ranks per run")
-    if args.workers is not None and args.workers < 1:
-        raise SceneError("--workers", args.workers, "must be >= 1", "give the number of parallel runs")
-    _check_scheduler(args.scheduler)
+    check_workers(args.workers, "--workers")
+    check_scheduler(args.scheduler, "--scheduler")
     spec = load_sweep(args.sweep)
     out = _writable_dir(args.output)
     chains = build_chains(spec, out, args.np)  # validates every scene before anything runs
@@ -48,9 +34,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from selfprop.analysis.phase import bound_text
     from selfprop.cli import _writable_dir
+    from selfprop.workflows.options import check_scheduler, check_workers
     from selfprop.workflows.studies.reproduce import reproduce
 
-    _check_scheduler(args.scheduler)
+    check_workers(args.workers, "--workers")
+    check_scheduler(args.scheduler, "--scheduler")
     out = _writable_dir(args.output)
     report = reproduce("full" if args.full else "quick", out, force=args.force, workers=args.workers,
                        scheduler=args.scheduler, movie=args.movie, progress=args.quietness == 0)
