@@ -317,8 +317,12 @@ def check_name(key: str, value: Any) -> str:
     if not NAME_PATTERN.fullmatch(value):
         bad = _NAME_BAD.search(value)
         what = f"holds {bad.group(0)!r}" if bad else "is empty or longer than 1000 characters"
+        if bad is not None and bad.group(0).isalpha():
+            # deck comments and data-file titles are read by LAMMPS, which replaces or warns
+            # about non-ASCII bytes in its input: a name stays within ASCII
+            what += " (a letter outside ASCII)"
         raise SceneError(key, value, f"{what}, which a name may not",
-                         "use letters, digits, spaces and _ . , : ; + = @ % / ( ) [ ] -")
+                         "use ASCII letters (a-z, A-Z), digits, spaces and _ . , : ; + = @ % / ( ) [ ] -")
     return value
 
 
@@ -428,9 +432,23 @@ def key_type(key: str) -> str:
     return {f.name: str(f.type) for f in fields(SECTIONS[section])}[name]
 
 
+def list_element_error(exc: SceneError, written: str) -> SceneError:
+    """``exc`` about one element of a list (a sweep's grid or continuation values): its
+    fix shows the list, ``write "drive.a" = [1.0, ...]``, not one value."""
+    m = re.fullmatch(r"write \S+ = (.+)", exc.fix)
+    fix = f"write {written} = [{m.group(1)}, ...]" if m else exc.fix
+    return SceneError(exc.key, exc.value, exc.problem, fix)
+
+
 def check_value(key: str, value: Any, label: str | None = None) -> Any:
     """The type check of one dotted scene key (``"contact.gamma"``), the error naming
-    ``label`` (default: the key); ranges and relations between keys are :func:`validate`'s."""
+    ``label`` (default: the key); ranges and relations between keys are :func:`validate`'s.
+    With a ``label`` the value is an element of a sweep's list for the key."""
+    if label is not None and label != key:
+        try:
+            return check_value(key, value)
+        except SceneError as exc:
+            raise list_element_error(SceneError(label, exc.value, exc.problem, exc.fix), f'"{key}"') from None
     kind, name = key_type(key), label or key
     if kind.endswith(" | None") and value is None:
         return value
@@ -521,6 +539,13 @@ def _check_steps(scene: Scene, dt: float) -> None:
                          + (" and the run of zero steps" if n_equil == 0 else ""),
                          f"give t_measure of at least one thermo interval "
                          f"({r.thermo_every} steps, {r.thermo_every * dt:.4g})")
+    if n_measure < r.thermo_every:
+        # the power averages P_in, P_diss and every thermo row come once per interval: a
+        # shorter window holds no complete average, and its P_in would read 0
+        raise SceneError("run.t_measure", r.t_measure,
+                         f"is shorter than one thermo interval (thermo_every = {r.thermo_every} steps = "
+                         f"{r.thermo_every * dt:.4g} at dt = {dt:.4g}): the window holds no complete power average",
+                         f"give t_measure >= {r.thermo_every * dt:.4g}, or a smaller thermo_every")
     if n > LAMMPS_MAX_INT:
         key = "run.dt" if r.dt != Run.dt else length
         raise SceneError(key, getattr(r, key.split(".")[1]),
@@ -626,6 +651,10 @@ def validate(scene: Scene) -> None:
     if init == "explicit" and d.positions is None:
         raise SceneError("disks.init", init, "needs positions", "give [disks] positions = [[x, y], ...]")
     if d.velocities is not None:
+        if d.init_velocity != Disks.init_velocity:
+            # explicit velocities replace every generated one: the choice would be ignored
+            raise SceneError("disks.init_velocity", d.init_velocity, "is ignored when velocities are given",
+                             "drop init_velocity, or drop velocities to let it set them")
         if d.positions is None:
             raise SceneError("disks.velocities", f"<{_len(d.velocities)} entries>", "needs explicit positions",
                              "give positions as well, or drop velocities")
@@ -700,6 +729,12 @@ def validate(scene: Scene) -> None:
         raise SceneError("drive.density_rc", dr.density_rc,
                          f"counts no neighbour: disk centres are at least 2R = {2.0 * d.R:g} apart",
                          f"give density_rc > {2.0 * d.R:g} (a few diameters, e.g. {8.0 * d.R:g})")
+    if dr.density_c_star > 0 and dr.density_rc > 0.5 * min(b.lx, b.ly):
+        # beyond half the box a disk would count a neighbour twice across a periodic side, and
+        # LAMMPS's neighbour bins cannot cover a ghost cutoff larger than the box
+        raise SceneError("drive.density_rc", dr.density_rc,
+                         f"is more than half the box ({b.lx:g} x {b.ly:g}): the local density would be measured "
+                         "over more than the box", f"give density_rc <= {0.5 * min(b.lx, b.ly):g}, or a larger box")
     if dr.rest == "random" and dr.driver != "selfprop":
         raise SceneError("drive.rest", dr.rest, f"is only implemented by driver = 'selfprop', not {dr.driver!r}",
                          'use driver = "selfprop" or rest = "none"')

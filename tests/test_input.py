@@ -317,7 +317,9 @@ def test_a_lenient_base_dt_is_refused_in_a_sweep() -> None:
 ])
 def test_integer_continuation_keys_take_integers(tmp_path: Path, continuation: dict[str, Any]) -> None:
     """Integers stay integers: no 'run.thermo_every = 100.0: must be an integer'."""
-    spec = sweep_from_dict(cont(direction="up", **continuation))
+    # a window of at least one thermo interval at thermo_every = 200
+    spec = sweep_from_dict({"name": "t", "base": small(run={"t_measure": 0.2}),
+                            "continuation": {"direction": "up", **continuation}})
     assert spec.values == [100, 200] and all(isinstance(v, int) for v in spec.values)
     chains = build_chains(spec, tmp_path)
     assert [s.scene.run.thermo_every for s in chains[0].steps] == [100, 200]

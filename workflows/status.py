@@ -35,6 +35,8 @@ class ChainStatus:
     failed_dir: str | None = None
     #: False for a chain the sweep's plan does not list (left by an earlier spec or code version)
     planned: bool = True
+    #: steps whose summary.json is there but is no JSON object (cut short, overwritten): not done
+    corrupt: list[str] = field(default_factory=list)
 
     def line(self) -> str:
         point = ", ".join(f"{k} = {v}" for k, v in self.point.items()) or "-"
@@ -44,6 +46,10 @@ class ChainStatus:
         if self.failure:
             first = self.failure.strip().splitlines()[0] if self.failure.strip() else "failed"
             text += f"; step {Path(self.failed_dir).name if self.failed_dir else '?'}: {first}"
+        if self.corrupt:
+            text += (f"; {SUMMARY} of step {self.corrupt[0]} is corrupt (no JSON object)"
+                     + (f", and of {len(self.corrupt) - 1} more" if len(self.corrupt) > 1 else "")
+                     + ": not counted as done")
         if not self.planned:
             text += " [not in the last sweep's plan]"
         return text
@@ -108,9 +114,13 @@ def chain_status(directory: Path, planned: dict[str, Any] | None) -> ChainStatus
     # steps a settled leg left out (workflows/sweep.py settled) are not owed
     skipped = set(record.get("skipped") or []) if same and record is not None else set()
     owed = [s for s in steps if s not in skipped]
-    done = sum((directory / s / SUMMARY).is_file() for s in owed)
-    failed = [s for s in owed if (directory / s / FAILED).is_file() and not (directory / s / SUMMARY).is_file()]
-    status = ChainStatus(directory.name, point if isinstance(point, dict) else {}, "pending", len(owed), done)
+    # a step is done when its summary can be read, not when a file of that name exists
+    summaries = {s: _json(directory / s / SUMMARY) is not None for s in owed}
+    corrupt = [s for s in owed if not summaries[s] and (directory / s / SUMMARY).exists()]
+    done = sum(summaries.values())
+    failed = [s for s in owed if (directory / s / FAILED).is_file() and not summaries[s]]
+    status = ChainStatus(directory.name, point if isinstance(point, dict) else {}, "pending", len(owed), done,
+                         corrupt=corrupt)
     if lock_held(directory):
         status.state = "running"
     elif failed:

@@ -53,6 +53,7 @@ from selfprop.scene import (
     check_name,
     check_value,
     key_type,
+    list_element_error,
     load_scene,
     name_from_file,
     scene_from_dict,
@@ -118,8 +119,11 @@ def _values(cont: dict[str, Any], key: str) -> list[Any]:
         if len(vals) > MAX_CHAIN_STEPS:
             raise SceneError("continuation.values", f"<{len(vals)} values>", f"holds more than {MAX_CHAIN_STEPS}",
                              "sweep fewer values")
-        return [number("continuation.values", v) if integer else float(number("continuation.values", v))
-                for v in vals]
+        try:
+            return [number("continuation.values", v) if integer else float(number("continuation.values", v))
+                    for v in vals]
+        except SceneError as exc:
+            raise list_element_error(exc, "values") from None
     missing = [k for k in ("start", "stop", "step") if k not in cont]
     if missing:
         raise SceneError("continuation", cont, f"has neither values nor {missing[0]}",
