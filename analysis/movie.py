@@ -47,9 +47,11 @@ def check_movie_options(fps: Any, every: Any, width_px: Any, radius: Any, dt: An
                                         ("--width", width_px, MIN_SIDE_PX, MAX_SIDE_PX, 640)):
         if isinstance(value, bool) or not isinstance(value, int):
             raise InputError(key, value, "must be a whole number", f"give e.g. {key} {example}")
-        if not lo <= value <= hi:
-            unit = " pixels" if key == "--width" else ""
-            raise InputError(key, value, f"is outside {lo}..{hi}{unit}", f"give e.g. {key} {example}")
+        unit = " pixels" if key == "--width" else ""
+        if value < lo:
+            raise InputError(key, value, f"must be >= {lo}{unit}", f"give e.g. {key} {example}")
+        if value > hi:
+            raise InputError(key, value, f"is above {hi}{unit}, more than a movie uses", f"give e.g. {key} {example}")
     check_options(Overrides(R=radius, dt=dt), every, cli=True)
 
 

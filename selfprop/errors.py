@@ -18,11 +18,16 @@ def one_line(text: str) -> str:
     return _BREAK.sub(" ", text)
 
 
+#: a key shown as it is written: a dotted scene key, an option, a file's role
+_PLAIN_KEY = re.compile(r"[\w.\-\[\]]+(?: [\w.\-\[\]]+)*")
+
+
 def shown_key(key: object) -> str:
-    """A key as a message shows it: as written, unless it holds a control character or
-    is empty (a grid key with a newline, say), then quoted as Python writes it."""
+    """A key as a message shows it: as written when it is a plain name (a dotted scene key,
+    an option, 'scene file'), else quoted as Python writes it, so that a user's key with
+    a newline, an '=' or nothing in it still reads as one key on one line."""
     text = str(key)
-    return text if text and _BREAK.search(text) is None and text.isprintable() else repr(text)
+    return text if _PLAIN_KEY.fullmatch(text) else repr(text)
 
 
 class SceneError(ValueError):

@@ -92,7 +92,9 @@ def sweep_status(root: str | Path) -> SweepStatus:
         raise SceneError("SWEEP_DIR", str(d), "holds no sweep (no sweep-plan.json, sweep.json or chains/)",
                          "give the -o directory of a selfprop sweep")
     planned: dict[str, dict[str, Any]] = {}
-    for c in (plan or {}).get("chains", []):
+    listed = (plan or {}).get("chains")
+    # a plan of another shape (edited, written by something else) lists nothing
+    for c in listed if isinstance(listed, list) else []:
         if isinstance(c, dict) and isinstance(c.get("chain"), str):
             planned[c["chain"]] = c
     found = sorted(p.name for p in chains_dir.iterdir() if p.is_dir()) if chains_dir.is_dir() else []
@@ -107,12 +109,13 @@ def sweep_status(root: str | Path) -> SweepStatus:
 def chain_status(directory: Path, planned: dict[str, Any] | None) -> ChainStatus:
     record = _json(directory / CHAIN_RECORD)
     steps = (planned or record or {}).get("steps")
-    if not isinstance(steps, list):
+    if not isinstance(steps, list) or not all(isinstance(x, str) for x in steps):
         steps = sorted(p.name for p in directory.iterdir() if p.is_dir()) if directory.is_dir() else []
     point = (planned or record or {}).get("point") or {}
     same = record is not None and record.get("steps") == steps
     # steps a settled leg left out (workflows/sweep.py settled) are not owed
-    skipped = set(record.get("skipped") or []) if same and record is not None else set()
+    skipped_list = record.get("skipped") if same and record is not None else None
+    skipped = {x for x in skipped_list if isinstance(x, str)} if isinstance(skipped_list, list) else set()
     owed = [s for s in steps if s not in skipped]
     # a step is done when its summary can be read, not when a file of that name exists
     summaries = {s: _json(directory / s / SUMMARY) is not None for s in owed}
@@ -132,8 +135,8 @@ def chain_status(directory: Path, planned: dict[str, Any] | None) -> ChainStatus
             status.failure = "FAILED"
     elif owed and done == len(owed):
         # the record of the last sweep that ran the chain says how many steps it found done
-        if same and record is not None:
-            status.reused = int(record.get("reused") or 0)
+        if same and record is not None and isinstance(record.get("reused"), int):
+            status.reused = int(record["reused"])
         status.state = "reused" if status.reused == len(owed) else "done"
     elif same and record is not None and record.get("failure"):
         # a chain that failed before any step ran (another process held it, say)
