@@ -36,7 +36,8 @@ SEED = 20261215
 PEAK_BYTES = 64e6
 SECONDS = 20
 
-MESSAGE = re.compile(r"^[\w.\-\[\] ]+ = .+: .+; .+$", re.DOTALL)
+#: a refusal: KEY = VALUE: problem; fix (a key that is no plain name is quoted)
+MESSAGE = re.compile(r"^(?:[\w.\-\[\] ]+|'.*'|\".*\") = .+: .+; .+$", re.DOTALL)
 
 BAD_NUMBERS: list[Any] = [0, -1, 0.0, -0.5, 1e-9, 1e-100, 1e-300, 5e-324, 1e6, 1e12, 1e100, 1e154, 1e308,
                           math.nan, math.inf, -math.inf, 10**20, 2**31, 2**63, True, "1", "abc", [1], {}]
@@ -202,3 +203,154 @@ def _close_shared_instance() -> Iterator[None]:
     from selfprop.engine import _drop_shared
 
     _drop_shared()
+
+
+# --------------------------------------------- options of movie, analyze, status and the API
+# Property-based (hypothesis, derandomized: the same examples every run): every value an
+# option can be given either works or is refused with one line `KEY = VALUE: problem;
+# fix` (exit status 2 on the command line, SceneError in the API), within the same time
+# and memory bounds as the scenes above.
+from hypothesis import HealthCheck, given, settings  # noqa: E402 (the scene tests above need none of it)
+from hypothesis import strategies as st  # noqa: E402
+
+import selfprop  # noqa: E402
+from selfprop import cli  # noqa: E402
+
+OPTION_SETTINGS = settings(max_examples=25, deadline=None, derandomize=True, database=None,
+                           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+#: numbers as an option may be written: ordinary, zero, negative, huge, tiny, not finite
+NUMBERS = st.one_of(st.floats(min_value=1e-3, max_value=10.0), st.sampled_from([0.0, -1.0, -5.0, 1e-300, 1e30,
+                                                                               1e308, math.nan, math.inf]),
+                    st.floats(allow_nan=True, allow_infinity=True))
+INTEGERS = st.one_of(st.integers(min_value=1, max_value=4), st.integers(min_value=-10, max_value=0),
+                     st.sampled_from([10**6, 2**31, 10**20]), st.integers())
+WORDS = st.one_of(st.text(max_size=12), st.sampled_from(["1.5", "abc", "1e3", "", " ", "-0", "0x10", "nan"]))
+OPTION_VALUE = st.one_of(NUMBERS.map(repr), INTEGERS.map(str), WORDS)
+
+
+def cli_outcome(argv: list[str], capsys: pytest.CaptureFixture[str], label: str) -> int:
+    """Run the command line: exit 0, or exit 2 with one line of the form KEY = VALUE: problem; fix."""
+    with bounded(label):
+        try:
+            rc = cli.main(argv)
+        except SystemExit as exc:  # argparse's own refusals
+            rc = int(exc.code or 0)
+    err = capsys.readouterr().err.strip()
+    assert rc in (0, 2), f"{label}: exit {rc}: {err}"
+    if rc == 2:
+        assert "\n" not in err and err.startswith("selfprop: error: "), f"{label}: {err!r}"
+        assert MESSAGE.match(err.removeprefix("selfprop: error: ")), f"{label}: not KEY = VALUE: problem; fix: {err!r}"
+    return rc
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A finished run with a dump of a few frames: cheap to analyse and to film."""
+    from selfprop.run import run_scene
+
+    d = tmp_path_factory.mktemp("tiny") / "run"
+    run_scene(scene_from_dict({"name": "tiny", "box": {"L": 6.0}, "disks": {"N": 8, "seed": 3},
+                               "contact": {"Y": 2e4},
+                               "run": {"t_equil": 0.0, "t_measure": 0.02, "thermo_every": 10, "sample_every": 5},
+                               "output": {"dump_every": 10}}), d, progress=False)
+    return d
+
+
+def fresh(tmp_path_factory: pytest.TempPathFactory, name: str) -> Path:
+    return tmp_path_factory.mktemp(name)
+
+
+MOVIE_OPTIONS = ("--fps", "--every", "--width", "--R", "--dt")
+WIDTHS = st.one_of(st.integers(min_value=16, max_value=160), st.integers(max_value=15),
+                   st.integers(min_value=7681), st.sampled_from([60000, 1000000]))
+
+
+@OPTION_SETTINGS
+@given(options=st.dictionaries(st.sampled_from(MOVIE_OPTIONS), OPTION_VALUE, max_size=3), width=WIDTHS)
+def test_movie_options_work_or_are_refused_in_one_line(tiny_run: Path, tmp_path_factory: pytest.TempPathFactory,
+                                                        capsys: pytest.CaptureFixture[str], options: dict[str, str],
+                                                        width: int) -> None:
+    out = fresh(tmp_path_factory, "movie") / "m.gif"
+    argv = ["movie", str(tiny_run), "-o", str(out), "--width", str(width)]
+    for key, value in options.items():
+        argv += [f"{key}={value}"]
+    rc = cli_outcome(argv, capsys, f"movie {argv[4:]}")
+    assert out.exists() == (rc == 0) and not any(out.parent.glob(".*part*"))
+
+
+ANALYZE_NUMBERS = ("Y", "R", "m", "dt", "t_equil", "gamma", "a")
+
+
+@OPTION_SETTINGS
+@given(numbers=st.dictionaries(st.sampled_from(ANALYZE_NUMBERS), NUMBERS, max_size=3),
+       every=st.one_of(st.integers(min_value=1, max_value=3), INTEGERS, st.just(True)))
+def test_analyze_options_work_or_are_refused_in_one_line_by_the_api_and_the_cli(
+        tiny_run: Path, tmp_path_factory: pytest.TempPathFactory, capsys: pytest.CaptureFixture[str],
+        numbers: dict[str, float], every: int) -> None:
+    out = fresh(tmp_path_factory, "analyze")
+    label = f"analyze every={every!r} {numbers!r}"
+    with bounded(label):
+        try:
+            selfprop.analyze(tiny_run, out / "api", figures=False, every=every, **numbers)
+            api_ok = True
+        except SceneError as exc:
+            check_refusal(exc, label)
+            api_ok = False
+    argv = ["analyze", str(tiny_run), "-o", str(out / "cli"), "--no-figures", f"--every={every:d}"]
+    argv += [f"--{k.replace('_', '-')}={v!r}" for k, v in numbers.items()]
+    rc = cli_outcome(argv, capsys, label)
+    # one check, one answer: what the API refuses the command line refuses (an every of
+    # True is an integer to argparse's int, no bool)
+    if not isinstance(every, bool):
+        assert (rc == 0) == api_ok, f"{label}: the API {'took' if api_ok else 'refused'} it, the CLI exit {rc}"
+    assert (out / "cli" / "summary.csv").exists() == (rc == 0)
+
+
+STATUS_FILES = st.one_of(st.none(), st.text(max_size=20), st.sampled_from(['{"chains": 3}', "[]", '{"chains": [1]}',
+                                                                           '{"chains": [{"chain": "c", "steps": 5}]}',
+                                                                           '{"N": 8, "E": ', "null"]))
+
+
+@OPTION_SETTINGS
+@given(path=WORDS, plan=STATUS_FILES, summary=STATUS_FILES, record=STATUS_FILES)
+def test_status_works_or_is_refused_in_one_line(tmp_path_factory: pytest.TempPathFactory,
+                                                 capsys: pytest.CaptureFixture[str], path: str, plan: str | None,
+                                                 summary: str | None, record: str | None) -> None:
+    """A sweep directory holding any bytes in its plan, chain record and summary (cut off,
+    of the wrong shape), or any path at all."""
+    root = fresh(tmp_path_factory, "status")
+    step = root / "chains" / "c" / "000-up-1"
+    step.mkdir(parents=True)
+    for name, text in ((root / "sweep-plan.json", plan), (step.parent / "chain.json", record),
+                       (step / "summary.json", summary)):
+        if text is not None:
+            name.write_text(text)
+    cli_outcome(["status", str(root)], capsys, f"status plan={plan!r} record={record!r} summary={summary!r}")
+    cli_outcome(["status", path], capsys, f"status {path!r}")
+
+
+API_OBJECTS = st.one_of(st.none(), st.integers(), st.floats(), st.text(max_size=8), st.lists(st.integers(), max_size=2),
+                        st.dictionaries(st.text(max_size=6), st.integers() | st.text(max_size=4), max_size=2))
+
+
+@OPTION_SETTINGS
+@given(scene=API_OBJECTS, workers=st.one_of(st.none(), INTEGERS, st.floats(), st.text(max_size=3)),
+       np_ranks=st.one_of(st.just(1), INTEGERS))
+def test_api_functions_work_or_are_refused_in_one_line(tmp_path_factory: pytest.TempPathFactory, scene: Any,
+                                                        workers: Any, np_ranks: Any) -> None:
+    """selfprop.run and selfprop.sweep given anything: a SceneError of one line, never an
+    AttributeError or TypeError, and nothing written where they were refused."""
+    out = fresh(tmp_path_factory, "api")
+    for label, call in (
+        (f"run({scene!r}, np_ranks={np_ranks!r})", lambda: selfprop.run(scene, out / "run", np_ranks=np_ranks,
+                                                                        progress=False)),
+        (f"sweep({scene!r}, workers={workers!r})", lambda: selfprop.sweep(scene, out / "sweep", workers=workers,
+                                                                          progress=False)),
+        (f"analyze({scene!r})", lambda: selfprop.analyze(scene, out / "analysis", figures=False)),
+    ):
+        with bounded(label):
+            try:
+                call()
+            except SceneError as exc:
+                check_refusal(exc, label)
+    assert not any(out.iterdir()), f"{scene!r}: refused, but wrote {list(out.iterdir())}"
