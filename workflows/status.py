@@ -37,6 +37,8 @@ class ChainStatus:
     failed_dir: str | None = None
     #: False for a chain the sweep's plan does not list (left by an earlier spec or code version)
     planned: bool = True
+    #: steps whose summary.json is there but is no JSON object (cut short, overwritten): not done
+    corrupt: list[str] = field(default_factory=list)
 
     def line(self) -> str:
         point = ", ".join(f"{k} = {v}" for k, v in self.point.items()) or "-"
@@ -46,6 +48,10 @@ class ChainStatus:
         if self.failure:
             first = self.failure.strip().splitlines()[0] if self.failure.strip() else "failed"
             text += f"; step {Path(self.failed_dir).name if self.failed_dir else '?'}: {first}"
+        if self.corrupt:
+            text += (f"; {SUMMARY} of step {self.corrupt[0]} is corrupt (no JSON object)"
+                     + (f", and of {len(self.corrupt) - 1} more" if len(self.corrupt) > 1 else "")
+                     + ": not counted as done")
         if not self.planned:
             text += " [not in the last sweep's plan]"
         return text
@@ -88,7 +94,9 @@ def sweep_status(root: str | Path) -> SweepStatus:
         raise SceneError("SWEEP_DIR", str(d), "holds no sweep (no sweep-plan.json, sweep.json or chains/)",
                          "give the -o directory of a selfprop sweep")
     planned: dict[str, dict[str, Any]] = {}
-    for c in (plan or {}).get("chains", []):
+    listed = (plan or {}).get("chains")
+    # a plan of another shape (edited, written by something else) lists nothing
+    for c in listed if isinstance(listed, list) else []:
         if isinstance(c, dict) and isinstance(c.get("chain"), str):
             planned[c["chain"]] = c
     found = sorted(p.name for p in chains_dir.iterdir() if p.is_dir()) if chains_dir.is_dir() else []
@@ -103,16 +111,21 @@ def sweep_status(root: str | Path) -> SweepStatus:
 def chain_status(directory: Path, planned: dict[str, Any] | None) -> ChainStatus:
     record = _json(directory / CHAIN_RECORD)
     steps = (planned or record or {}).get("steps")
-    if not isinstance(steps, list):
+    if not isinstance(steps, list) or not all(isinstance(x, str) for x in steps):
         steps = sorted(p.name for p in directory.iterdir() if p.is_dir()) if directory.is_dir() else []
     point = (planned or record or {}).get("point") or {}
     same = record is not None and record.get("steps") == steps
     # steps a settled leg left out (workflows/sweep.py settled) are not owed
-    skipped = set(record.get("skipped") or []) if same and record is not None else set()
+    skipped_list = record.get("skipped") if same and record is not None else None
+    skipped = {x for x in skipped_list if isinstance(x, str)} if isinstance(skipped_list, list) else set()
     owed = [s for s in steps if s not in skipped]
-    done = sum((directory / s / SUMMARY).is_file() for s in owed)
-    failed = [s for s in owed if (directory / s / FAILED).is_file() and not (directory / s / SUMMARY).is_file()]
-    status = ChainStatus(directory.name, point if isinstance(point, dict) else {}, "pending", len(owed), done)
+    # a step is done when its summary can be read, not when a file of that name exists
+    summaries = {s: _json(directory / s / SUMMARY) is not None for s in owed}
+    corrupt = [s for s in owed if not summaries[s] and (directory / s / SUMMARY).exists()]
+    done = sum(summaries.values())
+    failed = [s for s in owed if (directory / s / FAILED).is_file() and not summaries[s]]
+    status = ChainStatus(directory.name, point if isinstance(point, dict) else {}, "pending", len(owed), done,
+                         corrupt=corrupt)
     if lock_held(directory):
         status.state = "running"
     elif failed:
@@ -124,8 +137,8 @@ def chain_status(directory: Path, planned: dict[str, Any] | None) -> ChainStatus
             status.failure = "FAILED"
     elif owed and done == len(owed):
         # the record of the last sweep that ran the chain says how many steps it found done
-        if same and record is not None:
-            status.reused = int(record.get("reused") or 0)
+        if same and record is not None and isinstance(record.get("reused"), int):
+            status.reused = int(record["reused"])
         status.state = "reused" if status.reused == len(owed) else "done"
     elif same and record is not None and record.get("failure"):
         # a chain that failed before any step ran (another process held it, say)

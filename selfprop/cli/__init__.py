@@ -11,15 +11,17 @@ import argparse
 import json
 import logging
 import os
+import re
 import shlex
 import subprocess
 import sys
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
-from selfprop.errors import RunError, SceneError
+from selfprop.errors import RunError, SceneError, one_line
+from selfprop.files import check_path, writable_dir
 
 if TYPE_CHECKING:
     from selfprop.scene import Scene
@@ -37,7 +39,6 @@ def load_scene_file(path: str) -> Scene:
 
 def _cmd_deck(args: argparse.Namespace) -> int:
     from selfprop.deck import portable_plugin, write_deck
-    from selfprop.files import writable_dir
     from selfprop.provenance import scene_identity
     from selfprop.rundir import RunDir
     from selfprop.scene import plugin_styles
@@ -97,7 +98,6 @@ def _cmd_lmp(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from selfprop.files import writable_dir
     from selfprop.layout import RUN_RECORD
     from selfprop.rundir import scene_from_json
     from selfprop.simulate import output_bytes
@@ -155,7 +155,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _run_seeds(args: argparse.Namespace) -> int:
     """``selfprop run SCENE --seeds K -o DIR``: K seeds, each in DIR/seed-S, and DIR/ensemble.json."""
-    from selfprop.files import writable_dir
     from selfprop.simulate import output_bytes
     from selfprop.workflows.ensemble import ENSEMBLE_JSON, parse_seed_count, run_ensemble, seed_scenes, table_lines
 
@@ -202,7 +201,6 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _templates(args: argparse.Namespace) -> list[Path] | None:
-    from selfprop.files import check_path
 
     if getattr(args, "templates", None):
         d = check_path("--templates", args.templates)
@@ -274,11 +272,38 @@ FORCE_HELP = ("replace what selfprop wrote in the output directory (another scen
               "other files are kept")
 
 
+_BAD_VALUE = re.compile(r"argument (?:\S+/)?(\S+): invalid (\w+) value: (.*)")
+_BAD_CHOICE = re.compile(r"argument (?:\S+/)?(\S+): invalid choice: ('.*?'|\S+) \(choose from (.*)\)")
+_TYPE_WORDS = {"int": "is not a whole number", "float": "is not a number"}
+
+
+def usage_error(prog: str, message: str) -> str:
+    """An argparse complaint as one line: ``KEY = VALUE: problem; fix`` for a value of the
+    wrong type or outside the choices, else argparse's words and where the help is."""
+    command = prog.removeprefix("selfprop").strip() or "selfprop"
+    see = f"see selfprop {command} --help" if command != "selfprop" else "see selfprop --help"
+    m = _BAD_CHOICE.fullmatch(message)
+    if m:
+        return f"{m.group(1)} = {m.group(2)}: is not one of the choices; choose from {m.group(3)}"
+    m = _BAD_VALUE.fullmatch(message)
+    if m:
+        what = _TYPE_WORDS.get(m.group(2), f"is not a valid {m.group(2)}")
+        return f"{m.group(1)} = {m.group(3)}: {what}; {see}"
+    return f"{command}: {one_line(message)}; {see}"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, whose errors are one line like every other refusal (no usage block)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"selfprop: error: {usage_error(self.prog, message)}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from selfprop.version import __version__
 
-    p = argparse.ArgumentParser(prog="selfprop", description=USAGE, epilog=WORKFLOW,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = _Parser(prog="selfprop", description=USAGE, epilog=WORKFLOW,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"selfprop {__version__}")
     p.add_argument("-v", "--verbose", action="count", default=0, dest="verbosity",
                    help="progress lines (-v), and debugging detail (-vv)")

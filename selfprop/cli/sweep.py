@@ -6,32 +6,18 @@ import argparse
 from typing import Any
 
 
-def _check_scheduler(address: str | None) -> None:
-    """--scheduler needs dask.distributed, an optional dependency: say which extra."""
-    from selfprop.errors import SceneError
-
-    if address is None:
-        return
-    try:
-        import dask.distributed  # noqa: F401
-    except ImportError:
-        raise SceneError("--scheduler", address, "needs dask.distributed, which is not installed",
-                         'install the extra: pip install "selfprop[cluster]", or drop --scheduler '
-                         "for the local pool") from None
-
-
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from selfprop.errors import SceneError
     from selfprop.files import writable_dir
     from selfprop.workflows.chain import build_chains
+    from selfprop.workflows.options import check_scheduler, check_workers
     from selfprop.workflows.spec import load_sweep
     from selfprop.workflows.sweep import run_sweep
 
     if args.np < 1:
         raise SceneError("--np", args.np, "must be >= 1", "give the number of MPI ranks per run")
-    if args.workers is not None and args.workers < 1:
-        raise SceneError("--workers", args.workers, "must be >= 1", "give the number of parallel runs")
-    _check_scheduler(args.scheduler)
+    check_workers(args.workers, "--workers")
+    check_scheduler(args.scheduler, "--scheduler")
     spec = load_sweep(args.sweep)
     out = writable_dir(args.output)
     chains = build_chains(spec, out, args.np)  # validates every scene before anything runs
@@ -50,9 +36,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from selfprop.analysis.phase import bound_text
     from selfprop.files import writable_dir
+    from selfprop.workflows.options import check_scheduler, check_workers
     from selfprop.workflows.studies.reproduce import reproduce
 
-    _check_scheduler(args.scheduler)
+    check_workers(args.workers, "--workers")
+    check_scheduler(args.scheduler, "--scheduler")
     out = writable_dir(args.output)
     report = reproduce("full" if args.full else "quick", out, force=args.force, workers=args.workers,
                        scheduler=args.scheduler, movie=args.movie, progress=args.quietness == 0)

@@ -56,6 +56,7 @@ import numpy as np
 import pandas as pd
 
 from selfprop.analysis.verdict import exclusion_note
+from selfprop.files import finite_or_null, write_json
 from selfprop.scene import tc_undamped
 from selfprop.workflows.studies.accuracy_config import FULL, StatePoint, StudyConfig
 from selfprop.workflows.studies.collisions import collision_summary, measure_collisions
@@ -342,8 +343,9 @@ def run_study(directory: str | Path, cfg: StudyConfig = FULL, *, jobs: int = 1,
     )
     plot(table, list(cfg.state_points), files["plot"], cfg.tolerance)
     wall = time.perf_counter() - t0
-    files["json"].write_text(json.dumps(
-        {"config": cfg.to_dict(), "rule": rule, "rule_text": text, "wall_s": wall}, indent=2, default=str) + "\n")
+    record = json.loads(json.dumps({"config": cfg.to_dict(), "rule": rule, "rule_text": text, "wall_s": wall},
+                                   default=str))
+    write_json(files["json"], finite_or_null(record, {"*": "not measured: no run of this rule gave a finite value"}))
     return StudyResult(out, table, coll, states, rule, cfg, wall, files)
 
 

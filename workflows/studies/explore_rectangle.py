@@ -46,6 +46,7 @@ from selfprop.analysis.steady import ORDER_THRESHOLD, measurement_start
 from selfprop.analysis.verdict import exclusion_note, judge_table
 from selfprop.analysis.vortices import find_vortices
 from selfprop.errors import SceneError
+from selfprop.files import finite_or_null, write_json
 from selfprop.scene import Scene, scene_from_dict
 from selfprop.workflows.batch import Job, run_scenes
 
@@ -307,6 +308,7 @@ def run_exploration(out: str | Path, aspects: Sequence[float] = (1, 2, 3), seeds
     figs += _frames_figure(curves, out / "figures" / "vortex-count")
     result = {"t_end": t_end, "hold": HOLD, "dump_every": DUMP_EVERY, "runs": rows, "by_aspect": summary_by_aspect,
               "wall_time_s": time.perf_counter() - t0, "figures": [str(p) for p in figs]}
-    (out / "results.json").write_text(json.dumps(result, indent=1) + "\n")
+    write_json(out / "results.json",
+               finite_or_null(result, {"*": "not defined for this run (no vortex or too few frames)"}))
     (out / "results.md").write_text(report_table(rows, summary_by_aspect))
     return result

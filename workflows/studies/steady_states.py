@@ -22,6 +22,7 @@ from selfprop.analysis.balance import energy_balance
 from selfprop.analysis.verdict import exclusion_note, judge_table
 from selfprop.deck import render_deck
 from selfprop.errors import RunError
+from selfprop.files import NULL_REASONS, finite_or_null, write_json
 from selfprop.layout import LOG_NAME
 from selfprop.provenance import identity, physics_of, scene_identity
 from selfprop.rundir import RunDir
@@ -133,7 +134,9 @@ def measure_costs(runs: dict[str, tuple[Scene, Path]], directory: Path, cfg: Stu
     if cache.exists():
         stored = json.loads(cache.read_text())
         if stored.get("key") == key:
-            return dict(stored["costs"])
+            # a cost no timing gave is null there (strict JSON), NaN here as when it was measured
+            return {name: {k: math.nan if v is None else v for k, v in c.items() if k != NULL_REASONS}
+                    for name, c in stored["costs"].items()}
     cases = []
     for name, (scene, run_dir) in runs.items():
         d = directory / name
@@ -149,7 +152,7 @@ def measure_costs(runs: dict[str, tuple[Scene, Path]], directory: Path, cfg: Stu
         finite = [c for c in per_time if math.isfinite(c)] or [math.nan]
         costs[name] = {"cost_per_time": median(per_time), "cost_per_time_lo": min(finite),
                        "cost_per_time_hi": max(finite), "cost_per_disk_time": median(per_time) / scene.N}
-    cache.write_text(json.dumps({"key": key, "costs": costs}, indent=2) + "\n")
+    write_json(cache, finite_or_null({"key": key, "costs": costs}, {"*": "no repeat of this timing was finite"}))
     return costs
 
 
