@@ -27,7 +27,7 @@ from selfprop.analysis.errors import InputError
 from selfprop.analysis.observables import order_parameter
 from selfprop.analysis.pipeline import Overrides, check_options, check_radius, locate, resolve_params
 from selfprop.files import writable_file
-from selfprop.resources import available_memory
+from selfprop.scene import available_memory
 
 log = logging.getLogger(__name__)
 

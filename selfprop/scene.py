@@ -665,11 +665,9 @@ def check_memory(scene: Scene) -> None:
                          f"more than the {MAX_BINS} it allows", "use a smaller box")
 
 
-def validate(scene: Scene) -> None:
-    """Check every value; raise SceneError on the first that cannot be simulated."""
-    b, d, c, dr, r, o = scene.box, scene.disks, scene.contact, scene.drive, scene.run, scene.output
-
-    # box
+def _validate_box(scene: Scene) -> None:
+    """The box: its kind, its sides, and sides a position can still resolve."""
+    b, d = scene.box, scene.disks
     _choice("box.walls", b.walls, WALLS)
     _choice("box.wall_fix", b.wall_fix, WALL_FIXES)
     if b.L is not None and (b.Lx is not None or b.Ly is not None):
@@ -689,7 +687,10 @@ def validate(scene: Scene) -> None:
                              "positions would lose the digits that resolve an overlap",
                              f"use a box of at most {BOX_MAX_DIAMETERS * 2 * d.R:g}")
 
-    # disks
+
+def _validate_disks(scene: Scene) -> None:
+    """The disks: their size, mass, initial state and number, and that the box can hold them."""
+    b, d = scene.box, scene.disks
     R = check_number("disks.R", d.R, positive=True)
     m = check_number("disks.m", d.m, positive=True)
     # the data file holds m as the density m / (4/3 pi R^3), which a double must hold
@@ -765,7 +766,10 @@ def validate(scene: Scene) -> None:
         check_overlaps(np.asarray(d.positions, dtype=float).reshape(-1, 2), d.R, b.lx, b.ly,
                        periodic=b.periodic)
 
-    # contact
+
+def _validate_contact(scene: Scene) -> None:
+    """The contact: the stiffness and the dashpots, below critical damping."""
+    c = scene.contact
     Y = check_number("contact.Y", c.Y, positive=True, maximum=_MAXIMA["contact.Y"])
     if c.gamma is None and (c.gamma_n is None or c.gamma_s is None):
         raise SceneError("contact.gamma", None, "is missing", "give gamma, or both gamma_n and gamma_s")
@@ -782,7 +786,10 @@ def validate(scene: Scene) -> None:
             "lower gamma, raise Y, or set allow_overdamped = true",
         )
 
-    # drive
+
+def _validate_drive(scene: Scene) -> None:
+    """The drive: its force, its variants and the drivers that implement them."""
+    b, d, dr = scene.box, scene.disks, scene.drive
     check_number("drive.a", dr.a, nonneg=True)
     _choice("drive.driver", dr.driver, DRIVERS)
     check_number("drive.vmin", dr.vmin, nonneg=True)
@@ -815,7 +822,11 @@ def validate(scene: Scene) -> None:
         raise SceneError("drive.rest", dr.rest, f"is only implemented by driver = 'selfprop', not {dr.driver!r}",
                          'use driver = "selfprop" or rest = "none"')
 
-    # run
+
+def _validate_run(scene: Scene) -> None:
+    """The run: the time step against the contact time and the dashpots, the windows, the sampling."""
+    c, r = scene.contact, scene.run
+    Y = c.Y
     _flag("run.allow_large_dt", r.allow_large_dt)
     dt = resolve_dt(scene)
     tc = tc_undamped(Y)
@@ -857,7 +868,11 @@ def validate(scene: Scene) -> None:
         raise SceneError("run.overlap_limit", ov, "must be below 1 (an overlap of R puts a centre on the rim)",
                          "use e.g. 0.5")
 
-    # output
+
+def _validate_output(scene: Scene) -> None:
+    """The output: the dump, the restart files, the contact tally, the step counts."""
+    r, o = scene.run, scene.output
+    dt = resolve_dt(scene)
     check_integer("output.dump_every", o.dump_every, minimum=0)
     check_integer("output.restart_every", o.restart_every, minimum=0)
     if o.restart_every and o.restart_every % r.thermo_every:
@@ -869,4 +884,15 @@ def validate(scene: Scene) -> None:
     if not _flag("output.contacts", o.contacts):
         _check_plugin_free(scene)
     _check_steps(scene, dt)
+
+
+#: the sections in the order they are checked: a later one may rely on an earlier one's values
+_SECTION_CHECKS = (_validate_box, _validate_disks, _validate_contact, _validate_drive, _validate_run,
+                   _validate_output)
+
+
+def validate(scene: Scene) -> None:
+    """Check every value; raise SceneError on the first that cannot be simulated."""
+    for check in _SECTION_CHECKS:
+        check(scene)
     check_name("name", scene.name)

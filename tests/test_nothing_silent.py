@@ -7,6 +7,7 @@ corrupt summary; every JSON file is strict. Each test fails on the code before t
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import json
 import math
@@ -225,7 +226,8 @@ def test_the_api_runs_a_dict_and_refuses_what_is_no_scene(tmp_path: Path) -> Non
         selfprop.run(scene_dict(box={"L": -1.0}), tmp_path / "b", progress=False)
     assert exc.value.key == "box.L"
     sc = scene_from_dict(scene_dict())
-    sc.contact.Y = -5.0  # a Scene changed after it was made is validated again
+    # a Scene is frozen, but a copy made past validation is validated again
+    sc = dataclasses.replace(sc, contact=dataclasses.replace(sc.contact, Y=-5.0))
     with pytest.raises(SceneError) as exc:
         selfprop.run(sc, tmp_path / "c", progress=False)
     assert exc.value.key == "contact.Y"
