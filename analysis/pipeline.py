@@ -56,8 +56,11 @@ from selfprop.engine import parse_log
 from selfprop.errors import RunError, check_regular_file
 from selfprop.files import check_path, write_frame
 from selfprop.layout import THERMO_TABLES
+from selfprop.ownership import Kind, check_folder, claim
 from selfprop.scene import check_number
 
+#: an analysis folder: summary tables, and a folder of tables and figures per run
+ANALYSIS = Kind("analysis", lambda name: name in ("summary.parquet", "summary.csv"))
 DUMP_PATTERNS = ("*.lammpstrj", "dump.*", "*.dump", *(f"*.lammpstrj.{z}" for z in ("gz", "bz2", "xz")))
 #: how much of a file is read to tell what it is
 SNIFF_BYTES = 4096
@@ -1108,9 +1111,12 @@ def unique_names(runs: Sequence[RunInputs]) -> None:
 def analyze(
     inputs: Sequence[str | Path], out: str | Path, *, over: Overrides | None = None, engine: str = "columnar",
     every: int = 1, make_figures: bool = True, progress: Callable[[str], None] | None = None,
+    force: bool = False,
 ) -> pd.DataFrame:
     """Analyse every input (each one run); write OUT/summary.parquet, OUT/summary.csv and
-    OUT/<run>/ tables and figures; return the summary (one row per run)."""
+    OUT/<run>/ tables and figures; return the summary (one row per run). OUT is the
+    analysis's (selfprop.ownership): files selfprop did not write there are refused
+    unless ``force``, and kept with it."""
     over = check_options(over, every)
     if engine not in ENGINES:
         raise InputError("engine", engine, "is not a dump reader", f"use one of {', '.join(ENGINES)}")
@@ -1119,6 +1125,9 @@ def analyze(
     runs = [locate(a) for a in inputs]  # every input is checked before any work
     unique_names(runs)
     out_dir = Path(out)
+    writes = {"summary.parquet", "summary.csv", *(run.name for run in runs)}
+    check_folder(out_dir, ANALYSIS, writes, force=force)
+    claim(out_dir, ANALYSIS, writes)
     rows = []
     for run in runs:
         res = analyze_run(run, out_dir / run.name, over=over, engine=engine, every=every,

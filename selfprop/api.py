@@ -133,11 +133,12 @@ def sweep(spec: SweepSpec | dict[str, Any] | str | Path, directory: str | Path, 
 
 
 def analyze(inputs: str | Path | Sequence[str | Path], out: str | Path, *, figures: bool = True,
-            every: int = 1, **overrides: Any) -> pd.DataFrame:
+            every: int = 1, force: bool = False, **overrides: Any) -> pd.DataFrame:
     """Analyse run directories, logs or dumps, as ``selfprop analyze`` does; write OUT/
     (summary tables, and per run its tables and figures); return the summary table, one
     row per run. ``overrides``: the parameters a foreign run's files do not give
-    (selfprop.analysis.pipeline.Overrides: Y, gamma, a, dt, R, t_equil, ...)."""
+    (selfprop.analysis.pipeline.Overrides: Y, gamma, a, dt, R, t_equil, ...). ``force``:
+    write into an OUT holding files selfprop did not write (they are kept)."""
     import dataclasses
 
     from selfprop.analysis.pipeline import Overrides, check_options
@@ -156,7 +157,8 @@ def analyze(inputs: str | Path | Sequence[str | Path], out: str | Path, *, figur
     else:
         raise SceneError("inputs", inputs, f"is a {type(inputs).__name__}, not a path or a list of paths",
                          "give a run directory or file, or a list of them")
-    return analyze_runs(items, writable_dir(out, key="out"), over=over, every=every, make_figures=figures)
+    return analyze_runs(items, writable_dir(out, key="out"), over=over, every=every, make_figures=figures,
+                        force=force)
 
 
 def reproduce(mode: str, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,

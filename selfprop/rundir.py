@@ -43,11 +43,14 @@ import pandas as pd
 from selfprop.errors import RunError, SceneError, read_input
 from selfprop.files import check_path, write_frame, write_json, write_text
 from selfprop.layout import (
+    DUMP_NAME,
     FAILED,
+    FINAL_RESTART,
     INPUTS,
     LOCK_NAME,
     LOG_NAME,
     RESTART_FILES,
+    RESUME_DECK,
     RUN_OUTPUTS,
     RUN_RECORD,
     SCENE_JSON,
@@ -55,16 +58,25 @@ from selfprop.layout import (
     SUMMARY,
     THERMO_TABLES,
 )
+from selfprop.ownership import RUN, check_folder, claim, entries, owned
 from selfprop.scene import Scene, load_scene, scene_from_dict
 
 
-def _ours(name: str) -> bool:
-    return name in SELFPROP_FILES or (name.endswith(".tmp") and name[:-4] in SELFPROP_FILES)
-
-
-def _bookkeeping(name: str) -> bool:
-    """The lock file and temporary names: present in any directory selfprop has touched."""
-    return name == LOCK_NAME or (name.endswith(".tmp") and _ours(name))
+def run_files(scene: Scene, *, final_restart: bool = False, csv: bool = True, inputs: bool = True) -> frozenset[str]:
+    """The names a run of ``scene`` writes into its directory: its inputs, its log,
+    tables, record and summary, and its dump and restart files where it writes them."""
+    names = {LOG_NAME, THERMO_TABLES[0], RUN_RECORD, SUMMARY, FAILED}
+    if inputs:
+        names |= set(INPUTS)
+    if csv:
+        names.add(THERMO_TABLES[1])
+    if scene.output.dump_every > 0:
+        names.add(DUMP_NAME)
+    if scene.output.restart_every > 0:
+        names |= {*RESTART_FILES, RESUME_DECK}
+    if final_restart:
+        names.add(FINAL_RESTART)
+    return frozenset(names)
 
 
 # ------------------------------------------------------------------ locking
@@ -118,14 +130,17 @@ def lock_held(directory: Path) -> bool:
 class RunDir:
     """One run directory and the identity of the run it is to hold.
 
-    ``needs``: files besides summary.json that a finished run must have (a sweep step's
-    final restart file)."""
+    ``needs``: files besides run.json that a finished run must have (a sweep step's
+    final restart file); ``writes``: the names the run writes (:func:`run_files`)."""
 
-    def __init__(self, path: str | Path, ident: str, *, key: str = "-o", needs: tuple[str, ...] = ()) -> None:
+    def __init__(self, path: str | Path, ident: str, *, key: str = "-o", needs: tuple[str, ...] = (),
+                 writes: frozenset[str] = SELFPROP_FILES) -> None:
         self.path = Path(path)
         self.identity = ident
         self.key = key
         self.needs = needs
+        #: the names this run writes (:func:`run_files`; by default any a run may write)
+        self.writes = writes
 
     def _recorded_identity(self) -> str | None:
         try:
@@ -157,38 +172,40 @@ class RunDir:
 
     def check(self, *, force: bool = False) -> dict[str, Any] | None:
         """Refuse what must not be replaced, before anything is written; return the record
-        of this identity's finished run (to reuse) or None (to run: always with ``force``)."""
+        of this identity's finished run (to reuse) or None (to run: always with ``force``).
+        What selfprop did not write here is refused without ``force`` and kept with it
+        (selfprop.ownership); a file of a name this run writes that selfprop did not
+        write is refused either way."""
         if not self.path.exists():
             return None
-        if not self.path.is_dir():
-            raise SceneError(self.key, str(self.path), "is a file, not a directory",
-                             "give a directory (it is created if missing)")
-        names = sorted(p.name for p in self.path.iterdir() if not _bookkeeping(p.name))
-        recorded = self._recorded_identity()
-        # without selfprop's scene.json nothing here is known to be selfprop's, whatever its name
-        foreign = [n for n in names if recorded is None or not _ours(n)]
+        ours = check_folder(self.path, RUN, self.writes, force=force, key=self.key)
         if not force:
-            if foreign:
-                shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
-                raise SceneError(self.key, str(self.path), f"holds files selfprop did not write ({shown})",
-                                 "choose an empty or new directory, or give --force to replace selfprop's "
-                                 "files there (the others are kept)")
+            recorded = self._recorded_identity()
             # another identity's finished run, or one a resume could still finish
-            kept = RUN_RECORD in names or (FAILED not in names and any(n in RESTART_FILES for n in names))
+            kept = RUN_RECORD in ours or (FAILED not in ours and any(n in RESTART_FILES for n in ours))
             if recorded != self.identity and kept:
                 raise SceneError(self.key, str(self.path), "holds a run of another scene, template or code version "
                                  f"(identity {recorded}; this one is {self.identity})",
                                  "choose another directory, or give --force to replace it")
-            if recorded == self.identity and kept and RUN_RECORD not in names:
+            if recorded == self.identity and kept and RUN_RECORD not in ours:
                 raise SceneError(self.key, str(self.path), "holds a killed run of this scene with restart files",
                                  f"continue it with selfprop run --resume {self.path}, or give --force to start "
                                  "it again")
         return None if force else self.finished()
 
     def clear(self, *, inputs: bool = False) -> None:
-        """Remove the outputs of an earlier run (and its inputs): only selfprop's files."""
+        """Remove the outputs of an earlier run (and its inputs), then record what this run
+        writes: only selfprop's own files are removed, never another's."""
+        ours = owned(self.path, RUN)
         for name in RUN_OUTPUTS + (INPUTS if inputs else ()):
-            (self.path / name).unlink(missing_ok=True)
+            if name in ours:
+                (self.path / name).unlink(missing_ok=True)
+        claim(self.path, RUN, self.writes)
+
+    def claim_new(self, before: set[str]) -> None:
+        """Record as this run's what appeared in the directory since ``before`` (the files a
+        user template makes LAMMPS write, say), so that a rerun may replace them."""
+        claim(self.path, RUN, set(entries(self.path)) - before)
 
     @contextmanager
     def lock(self) -> Iterator[int]:

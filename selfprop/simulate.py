@@ -51,9 +51,10 @@ from selfprop.guards import preflight, raise_if_tripped
 from selfprop.initial import State
 from selfprop.layout import DECK_NAME, DUMP_NAME, LOG_NAME, RESTART_FILES, RESUME_DECK, SCENE_JSON
 from selfprop.mapping import to_lammps
+from selfprop.ownership import entries
 from selfprop.progress import follow_run
 from selfprop.provenance import reproduce_command, scene_identity
-from selfprop.rundir import RunDir, scene_from_json, scene_of
+from selfprop.rundir import RunDir, run_files, scene_from_json, scene_of
 from selfprop.scene import Scene
 
 log = logging.getLogger(__name__)
@@ -159,6 +160,7 @@ def simulate_in(rd: RunDir, scene: Scene, *, np_ranks: int = 1, inprocess: bool 
         if done is not None:
             return Outcome(rd.path, done, True)
         rd.clear(inputs=True)
+        before = set(entries(rd.path))
         deck = write_deck(scene, rd.path, template_dirs=template_dirs, ident=rd.identity, restart_in=restart_in,
                           final_restart=final_restart, extra=scene_extra, state=state,
                           command=command or reproduce_command(rd.path, np_ranks, template_dirs))
@@ -172,8 +174,10 @@ def simulate_in(rd: RunDir, scene: Scene, *, np_ranks: int = 1, inprocess: bool 
             df = parse_log(rd.path / LOG_NAME)
         except RunError as exc:
             rd.fail(exc, lambda: parse_log(rd.path / LOG_NAME), csv=csv)
+            rd.claim_new(before)
             raise_if_tripped(exc, rd.path)
             raise
+        rd.claim_new(before)
         record: dict[str, Any] = {"wall_time_s": time.perf_counter() - t0, "np": np_ranks}
         if relative_time:
             record["t_offset"] = float(df["time"].iloc[0])
@@ -189,7 +193,7 @@ def simulate(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inproces
     (selfprop.rundir). ``progress``: a progress line on stderr (selfprop.progress)."""
     check_scene(scene, np_ranks, "run it with --np 1, or pick another drive.driver")
     state = preflight(scene)
-    rd = RunDir(directory, scene_identity(scene, template_dirs))
+    rd = RunDir(directory, scene_identity(scene, template_dirs), writes=run_files(scene))
     done = rd.check(force=force)
     if done is not None:
         return Outcome(rd.path, done, True)
@@ -327,7 +331,7 @@ def resume(directory: str | Path, *, np_ranks: int = 1, inprocess: bool = False,
     check_ranks(scene, np_ranks, "resume it with --np 1")
     folders = info.get("templates", {}).get("folders", []) if isinstance(info.get("templates"), dict) else []
     template_dirs = [Path(f) for f in folders] or None
-    rd = RunDir(d, info.get("identity", ""), key=key)
+    rd = RunDir(d, info.get("identity", ""), key=key, writes=run_files(scene))
     again = f"run it again with: cd {d} && {info.get('reproduce', 'selfprop run scene.json -o NEW')}"
     with rd.lock() as lock:
         done = rd.finished()

@@ -200,7 +200,7 @@ def test_mpi(tmp_path: Path) -> None:
 
 
 def test_sweep_throughput_and_overhead(tmp_path: Path) -> None:
-    res = sweep.bench_sweep(tmp_path, repeats=1, n_gamma=2, t_equil=0.02, t_measure=0.03,
+    res = sweep.bench_sweep(tmp_path, repeats=1, n_gamma=2, t_equil=0.02, t_measure=0.05,
                             grid={"drive.a": [1.0, 5.0]}, quick_sweeps=("snapshots",), overhead_n=50,
                             overhead_steps=200, overhead_repeats=1)
     rows = res["rows"]
@@ -245,7 +245,7 @@ def test_tuning(tmp_path: Path) -> None:
 
 
 def test_steady_speed(tmp_path: Path) -> None:
-    assert finite_positive(common.steady_speed(tmp_path, t_equil=0.02, t_measure=0.03))
+    assert finite_positive(common.steady_speed(tmp_path, t_equil=0.02, t_measure=0.05))
 
 
 def test_cli_runs_one_benchmark_and_refuses_bad_repeats(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -59,7 +59,8 @@ def test_deck_writes_three_files(tmp_path: Path, gas: Path) -> None:
     out = tmp_path / "deck"
     proc = selfprop_cli("deck", str(gas), "-o", str(out))
     assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in out.iterdir()) == [".selfprop.lock", "data.lmp", "in.lmp", "scene.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".selfprop-files.json", ".selfprop.lock", "data.lmp", "in.lmp",
+                                                    "scene.json"]
     assert "lmp -in in.lmp" in proc.stdout
     info = json.loads((out / "scene.json").read_text())
     assert info["derived"]["N"] == 129 and info["derived"]["kn"] == 1.0e5

@@ -120,5 +120,5 @@ def test_seed_range_and_foreign_directory_refused(tmp_path: Path, tiny: Path,
     (out / "notes.txt").write_text("mine")
     assert cli.main(["run", str(tiny), "-o", str(out), "--seeds", "2"]) == 2
     err = capsys.readouterr().err
-    assert "holds files that are not an ensemble's seed runs (notes.txt)" in err and "--force" in err
+    assert "holds files selfprop did not write (notes.txt)" in err and "--force" in err
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]

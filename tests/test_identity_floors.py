@@ -16,23 +16,9 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from test_faults import BASE as SCENE
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENE = """name = "floors"
-[box]
-L = 6.0
-[disks]
-N = 12
-seed = 3
-[contact]
-Y = 2.0e4
-gamma = 1.0
-[run]
-t_equil = 0.2
-t_measure = 0.4
-dt = "tc/25"
-thermo_every = 50
-"""
 
 
 def installed_copy(dest: Path) -> Path:

@@ -20,6 +20,7 @@ from selfprop import cli
 from selfprop.errors import SceneError
 from selfprop.layout import LOCK_NAME
 from selfprop.mapping import to_lammps
+from selfprop.ownership import MANIFEST
 from selfprop.provenance import run_code_hash, run_sources, scene_identity
 from selfprop.rundir import RunDir
 from selfprop.scene import load_scene, scene_from_dict
@@ -82,18 +83,29 @@ def test_a_folder_of_the_users_own_lammps_files_is_refused(tmp_path: Path,
         (out / name).write_text(f"the user's own {name}\n")
     before = files(out)
     a = write_scene(tmp_path / "a.toml")
-    assert cli.main(["run", str(a), "-o", str(out)]) == 2
-    err = one_error(capsys)
-    assert err.startswith(f"selfprop: error: -o = '{out}': holds files selfprop did not write (dump.lammpstrj, "
-                          "in.lmp, log.lammps)") and "--force" in err
-    assert files(out) == before  # not even a lock file
+    # a run would write over the user's in.lmp and log.lammps: refused, --force or not
+    for force in ([], ["--force"]):
+        assert cli.main(["run", str(a), "-o", str(out), *force]) == 2
+        err = one_error(capsys)
+        assert err.startswith(f"selfprop: error: -o = '{out}': holds in.lmp, log.lammps, which selfprop did not "
+                              "write and this run would write over; move it away"), err
+        assert files(out) == before  # not even a lock file
     assert cli.main(["deck", str(a), "-o", str(out)]) == 2
+    assert "holds in.lmp, which selfprop did not write" in one_error(capsys)
     assert files(out) == before
-    # --force replaces what selfprop writes and keeps the rest
+    # once the user moved those, what stays is kept: refused without --force, kept byte for byte with it
+    for name in ("in.lmp", "log.lammps"):
+        (out / name).unlink()
     (out / "notes.txt").write_text("mine\n")
+    mine = files(out)
+    assert cli.main(["run", str(a), "-o", str(out)]) == 2
+    assert "holds files selfprop did not write (dump.lammpstrj, notes.txt)" in one_error(capsys)
     assert cli.main(["run", str(a), "-o", str(out), "--force"]) == 0
-    assert (out / "notes.txt").read_text() == "mine\n" and (out / "summary.json").exists()
-    assert "the user's own" not in (out / "in.lmp").read_text()
+    assert (out / "summary.json").exists()
+    assert {n: files(out)[n] for n in mine} == mine  # the scene writes no dump: the user's is untouched
+    # and a rerun with --force replaces only the run's own files
+    assert cli.main(["run", str(a), "-o", str(out), "--force"]) == 0
+    assert {n: files(out)[n] for n in mine} == mine
 
 
 def test_a_deck_into_a_finished_run_leaves_nothing_of_the_old_run(tmp_path: Path,
@@ -104,7 +116,7 @@ def test_a_deck_into_a_finished_run_leaves_nothing_of_the_old_run(tmp_path: Path
     assert cli.main(["deck", str(b), "-o", str(out)]) == 2
     assert files(out) == before
     assert cli.main(["deck", str(b), "-o", str(out), "--force"]) == 0
-    assert sorted(files(out)) == [LOCK_NAME, "data.lmp", "in.lmp", "scene.json"]
+    assert sorted(files(out)) == [MANIFEST, LOCK_NAME, "data.lmp", "in.lmp", "scene.json"]
     assert json.loads((out / "scene.json").read_text())["scene"]["contact"]["gamma"] == 2.0
     # and the deck's own directory takes the run of its scene
     capsys.readouterr()

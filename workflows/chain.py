@@ -33,7 +33,7 @@ from selfprop.files import write_json
 from selfprop.guards import preflight
 from selfprop.layout import DECK_NAME, FINAL_RESTART
 from selfprop.provenance import identity, physics_of
-from selfprop.rundir import RunDir, locked
+from selfprop.rundir import RunDir, locked, run_files
 from selfprop.scene import Scene, scene_from_dict, set_dotted
 from selfprop.simulate import check_scene
 from selfprop.workflows.runs import finished_summary, run_in
@@ -146,7 +146,8 @@ _PLAIN_PATH = re.compile(r"[A-Za-z0-9_./+-]+")
 
 
 def step_rundir(step: Step, directory: Path) -> RunDir:
-    return RunDir(directory, step.identity, needs=(RESTART_NAME,))
+    return RunDir(directory, step.identity, needs=(RESTART_NAME,),
+                  writes=run_files(step.scene, final_restart=True, csv=False))
 
 
 def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: int = 1) -> dict[str, Any]:

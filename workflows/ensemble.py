@@ -23,7 +23,7 @@ from __future__ import annotations
 import functools
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,9 +31,9 @@ from selfprop.analysis.seeds import QUANTITIES, aggregate
 from selfprop.errors import SceneError
 from selfprop.files import finite_or_null, write_json
 from selfprop.guards import preflight
-from selfprop.layout import LOCK_NAME
+from selfprop.ownership import Kind, check_folder, claim
 from selfprop.provenance import scene_identity
-from selfprop.rundir import RunDir, locked
+from selfprop.rundir import RunDir, locked, run_files
 from selfprop.scene import SEED_MAX, Scene, scene_from_dict
 from selfprop.simulate import check_scene
 from selfprop.workflows.runs import run_scene
@@ -85,21 +85,18 @@ def seed_dir(directory: Path, seed: int) -> Path:
     return directory / f"seed-{seed}"
 
 
-def check_ensemble_dir(directory: Path, *, force: bool = False) -> None:
-    """Refuse a DIR that holds anything but seed run directories and ensemble.json
-    (unless ``force``, which keeps those files and writes beside them)."""
-    if not directory.exists():
-        return
-    if not directory.is_dir():
-        raise SceneError("-o", str(directory), "is a file, not a directory",
-                         "give a directory (it is created if missing)")
-    ours = {ENSEMBLE_JSON, ENSEMBLE_JSON + ".tmp", LOCK_NAME}
-    foreign = sorted(p.name for p in directory.iterdir()
-                     if p.name not in ours and not (p.is_dir() and _SEED_DIR.fullmatch(p.name)))
-    if foreign and not force:
-        shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
-        raise SceneError("-o", str(directory), f"holds files that are not an ensemble's seed runs ({shown})",
-                         "choose an empty or new directory, or give --force to write the ensemble beside them")
+#: a seed ensemble's folder: ensemble.json and one run directory per seed (selfprop.ownership)
+ENSEMBLE = Kind("ensemble", lambda name: name == ENSEMBLE_JSON or bool(_SEED_DIR.fullmatch(name)))
+
+
+def check_ensemble_dir(directory: Path, scenes: Sequence[Scene], *, force: bool = False) -> None:
+    """Refuse a DIR that holds anything but this command's seed run directories and
+    ensemble.json (unless ``force``, which keeps those files and writes beside them)."""
+    check_folder(directory, ENSEMBLE, ensemble_files(directory, scenes), force=force)
+
+
+def ensemble_files(directory: Path, scenes: Sequence[Scene]) -> set[str]:
+    return {ENSEMBLE_JSON, *(seed_dir(directory, sc.disks.seed).name for sc in scenes)}
 
 
 def run_ensemble(scene: Scene, directory: str | Path, k: int, *, np_ranks: int = 1,
@@ -112,7 +109,7 @@ def run_ensemble(scene: Scene, directory: str | Path, k: int, *, np_ranks: int =
     run = run or run_scene
     directory = Path(directory)
     scenes = seed_scenes(scene, k)
-    check_ensemble_dir(directory, force=force)
+    check_ensemble_dir(directory, scenes, force=force)
     check_scene(scene, np_ranks, "run it with --np 1, or pick another drive.driver")
     # the preflight's head-on overlap depends on the fastest initial disk: the same at every
     # seed (init_speed) but for two_vortices, whose speeds follow the seed's positions
@@ -120,9 +117,11 @@ def run_ensemble(scene: Scene, directory: str | Path, k: int, *, np_ranks: int =
     for i, sc in enumerate(scenes):
         if per_seed or i == 0:
             preflight(sc)
-        RunDir(seed_dir(directory, sc.disks.seed), scene_identity(sc, template_dirs)).check(force=force)
+        RunDir(seed_dir(directory, sc.disks.seed), scene_identity(sc, template_dirs),
+               writes=run_files(sc)).check(force=force)
     summaries = []
     with locked(directory, "-o", "ensemble"):
+        claim(directory, ENSEMBLE, ensemble_files(directory, scenes))
         for sc in scenes:
             seed = sc.disks.seed
             reused = functools.partial(on_reuse, seed) if on_reuse else None

@@ -15,11 +15,17 @@ from pathlib import Path
 import pandas as pd
 
 from selfprop.files import write_frame, write_json
+from selfprop.ownership import Kind, check_folder, claim
 from selfprop.provenance import run_code_hash
 from selfprop.rundir import locked
 from selfprop.workflows.chain import ChainResult, build_chains, step_dirname
+from selfprop.workflows.executor import PLAN
 from selfprop.workflows.refine import run_refined
 from selfprop.workflows.spec import SweepSpec
+
+#: what a sweep writes into its folder (selfprop.ownership)
+SWEEP_FILES = frozenset({"sweep.parquet", "sweep.csv", "sweep.json", PLAN, "chains"})
+SWEEP = Kind("sweep", lambda name: name in SWEEP_FILES)
 
 
 @dataclass
@@ -59,12 +65,16 @@ def collect(results: list[ChainResult], root: Path, name: str, wall_time_s: floa
 def run_sweep(spec: SweepSpec, root: str | Path, *, force: bool = False, workers: int | None = None,
               scheduler: str | None = None, np_ranks: int = 1, progress: bool = True,
               on_result: Callable[[ChainResult], None] | None = None) -> SweepResult:
-    """Run every chain of a sweep; collect one row per step into sweep.parquet/csv."""
+    """Run every chain of a sweep; collect one row per step into sweep.parquet/csv. The
+    folder is the sweep's (selfprop.ownership): files selfprop did not write there are
+    refused unless ``force`` (which also redoes every step), and kept with it."""
     root = Path(root)
     chains = build_chains(spec, root, np_ranks)
+    check_folder(root, SWEEP, SWEEP_FILES, force=force)
     # a second sweep into this directory is refused at once (not queued): both would
     # write sweep.parquet, and waiting could hang a batch job for hours
     with locked(root, "-o", "sweep"):
+        claim(root, SWEEP, SWEEP_FILES)
         t0 = time.perf_counter()
         done = run_refined(chains, force=force, workers=workers, scheduler=scheduler, progress=progress,
                            on_result=on_result)

@@ -39,6 +39,7 @@ def load_scene_file(path: str) -> Scene:
 
 def _cmd_deck(args: argparse.Namespace) -> int:
     from selfprop.deck import portable_plugin, write_deck
+    from selfprop.layout import INPUTS
     from selfprop.provenance import scene_identity
     from selfprop.rundir import RunDir
     from selfprop.scene import plugin_styles
@@ -51,8 +52,13 @@ def _cmd_deck(args: argparse.Namespace) -> int:
     plugin_free = not plugin_styles(scene)
     plugin = portable_plugin() if args.portable and not plugin_free else None
     out = writable_dir(args.output)
-    rd = RunDir(out, scene_identity(scene, templates))
+    rd = RunDir(out, scene_identity(scene, templates), writes=frozenset(INPUTS))
     if rd.check(force=args.force) is not None:
+        if args.portable:
+            # its in.lmp is the run's own deck, which names no plugin: replacing it would
+            # change the record of a finished run
+            raise SceneError("-o", str(out), "holds this scene's finished run, whose deck is not the portable one",
+                             "write the portable deck to another directory")
         print(f"{out} holds this scene's finished run already: left as it is")
         return 0
     # under the lock: a deck written under a running LAMMPS would replace the files it reads

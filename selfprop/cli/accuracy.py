@@ -23,12 +23,12 @@ def _cmd_accuracy(args: argparse.Namespace) -> int:
         st = QUICK_STIFFNESS if args.quick else STIFFNESS
         print(f"stiffness study ({'quick' if args.quick else 'full'}): Y in "
               f"{', '.join(f'{y:g}' for y in st.Y_values)} at fixed restitution -> {out}")
-        files = run_stiffness(out, cfg, st, progress=print if args.verbose else None)
+        files = run_stiffness(out, cfg, st, progress=print if args.verbose else None, force=args.force)
         print("\n".join(str(p) for p in files.values()))
         return 0
     print(f"accuracy study ({'quick' if args.quick else 'full'}): dt = tc/k, k in "
           f"{', '.join(f'{k:g}' for k in cfg.k_values)}; {', '.join(cfg.integrators)} -> {out}")
-    result = run_study(out, cfg, jobs=args.jobs, progress=print if args.verbose else None)
+    result = run_study(out, cfg, jobs=args.jobs, progress=print if args.verbose else None, force=args.force)
     print(f"done in {result.wall_s:.0f} s: {', '.join(str(p) for p in result.files.values())}")
     print(rule_text(result.rule, cfg.tolerance))
     if args.quick:
@@ -45,5 +45,7 @@ def register(sub: Any) -> None:
     a.add_argument("--stiffness", action="store_true",
                    help="the stiffness study instead: Y moved at fixed restitution, the biases' hard-disk limit "
                         "and the transition against Y (docs/accuracy.md)")
+    a.add_argument("--force", action="store_true",
+                   help="write into a directory holding files selfprop did not write (they are kept)")
     a.add_argument("-v", "--verbose", action="store_true", help="print each run as it finishes")
     a.set_defaults(func=_cmd_accuracy)

@@ -42,7 +42,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     warnings.formatwarning = lambda message, *_, **__: f"selfprop: warning: {message}\n"
     try:
         table = analyze(args.inputs, out, over=over, engine=args.engine, every=args.every,
-                        make_figures=not args.no_figures, progress=lambda s: print(s, file=sys.stderr))
+                        make_figures=not args.no_figures, progress=lambda s: print(s, file=sys.stderr),
+                        force=args.force)
     finally:
         warnings.formatwarning = shown
     for _, row in table.iterrows():
@@ -72,6 +73,8 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("inputs", nargs="+", metavar="RUN_DIR_OR_FILE", help="run directories or files")
     p.add_argument("-o", "--output", required=True, help="output directory")
+    p.add_argument("--force", action="store_true",
+                   help="write into a directory holding files selfprop did not write (they are kept)")
     p.add_argument("--engine", choices=ENGINES, default="columnar",
                    help="dump reader: columnar (fast, default) or mdanalysis (the reference)")
     p.add_argument("--every", type=int, default=1, help="read every K-th dump frame (default 1)")

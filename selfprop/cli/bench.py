@@ -17,9 +17,9 @@ from selfprop.files import finite_or_null, write_json
 def _cmd_bench(args: argparse.Namespace) -> int:
     from selfprop.errors import SceneError
     from selfprop.files import writable_dir
-    from selfprop.layout import LOCK_NAME
+    from selfprop.ownership import owning
     from selfprop.rundir import locked
-    from selfprop.workflows.bench import NAMES
+    from selfprop.workflows.bench import BENCH, NAMES
     from selfprop.workflows.bench.report import format_result
     from selfprop.workflows.bench.suite import run_benchmarks
 
@@ -28,10 +28,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     names = list(NAMES) if args.name is None else [args.name]
     keep = args.output is not None
     workdir = writable_dir(args.output) if keep else Path(tempfile.mkdtemp(prefix="selfprop-bench-"))
-    if keep and not args.force and workdir.is_dir() and any(p.name != LOCK_NAME for p in workdir.iterdir()):
-        # the benchmarks clear and rewrite their case folders: a user's files there would go
-        raise SceneError("-o", str(workdir), "is not empty (an earlier benchmark, or files selfprop did not write)",
-                         "give a new or empty directory, or --force to write into it")
     texts: list[str] = []
 
     def report(res: dict[str, Any]) -> None:
@@ -39,7 +35,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print(texts[-1], flush=True)
 
     try:
-        with locked(workdir, "-o", "bench"):
+        # the benchmarks clear and rewrite their case folders: only theirs (selfprop.ownership)
+        with owning(workdir, BENCH, force=args.force), locked(workdir, "-o", "bench"):
             out = run_benchmarks(names, workdir, quick=args.quick, large=args.large, repeats=args.repeats,
                                  report=report)
     finally:
@@ -71,5 +68,6 @@ def register(sub: Any) -> None:
     b.add_argument("-o", "--output", default=None,
                    help="keep the runs, bench.json and bench.md in DIR (default: a temporary directory, removed)")
     b.add_argument("--force", action="store_true",
-                   help="write into a DIR that is not empty (its benchmark folders are replaced)")
+                   help="write into a DIR holding files selfprop did not write (they are kept; the benchmark's own "
+                        "folders are replaced)")
     b.set_defaults(func=_cmd_bench)

@@ -15,7 +15,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from selfprop.workflows.studies.calibration import run_calibration
 
     out = writable_dir(args.output)
-    for path in run_calibration(out):
+    for path in run_calibration(out, force=args.force):
         print(path)
     return 0
 
@@ -43,6 +43,8 @@ def register(sub: Any) -> None:
                                    "the scatter of seeds: the tables of docs/measurement.md.",
                        epilog="example:\n  selfprop calibrate -o calibration")
     c.add_argument("-o", "--output", default="calibration", help="output directory (default ./calibration)")
+    c.add_argument("--force", action="store_true",
+                   help="write into a directory holding files selfprop did not write (they are kept)")
     c.set_defaults(func=_cmd_calibrate)
 
     from selfprop.workflows.studies.waiting import DURATIONS, SEEDS

@@ -75,7 +75,8 @@ def register(sub: Any) -> None:
     s = sub.add_parser("sweep", help="run a sweep file (grid axes and a continuation axis)")
     s.add_argument("sweep", help="sweep TOML file")
     s.add_argument("-o", "--output", required=True, help="sweep directory")
-    s.add_argument("--force", action="store_true", help="redo completed runs too")
+    s.add_argument("--force", action="store_true",
+                   help="redo completed runs too, and write beside files selfprop did not write (they are kept)")
     s.add_argument("--workers", type=int, default=None, help="parallel chains (default: one per core)")
     s.add_argument("--scheduler", default=None, help="dask.distributed scheduler ADDRESS")
     s.add_argument("--np", type=int, default=1, help="MPI ranks per run")

@@ -27,4 +27,17 @@ How the numbers are taken, and why (:mod:`selfprop.timing` has the helpers):
   neighbour rebuilds happen as often as in production runs and not as in a cold start.
 """
 
+import re
+
+from selfprop.ownership import Kind
+
 NAMES = ("drivers", "scaling", "mpi", "sweep", "rsa", "tuning", "analysis")
+
+
+def _bench_owns(name: str) -> bool:
+    return name in {"bench.json", "bench.md", "steady", "drivers", "mpi", "scaling", "overhead", "sweep",
+                    "quick-sample", "tuning", "analysis"} or re.fullmatch(r"w[0-9]+-r[0-9]+", name) is not None
+
+
+#: a benchmark's folder (``selfprop bench -o DIR``): its case folders and its figures
+BENCH = Kind("benchmark", _bench_owns)

@@ -57,6 +57,7 @@ import pandas as pd
 
 from selfprop.analysis.verdict import exclusion_note
 from selfprop.files import finite_or_null, write_json
+from selfprop.ownership import Kind, owning
 from selfprop.scene import tc_undamped
 from selfprop.workflows.studies.accuracy_config import FULL, StatePoint, StudyConfig
 from selfprop.workflows.studies.collisions import collision_summary, measure_collisions
@@ -244,12 +245,26 @@ def rule_text(rule: dict[str, dict[str, Any]], tol: float) -> str:
     return "\n".join(lines)
 
 
+#: the accuracy study's folder, which the stiffness study shares (selfprop.ownership)
+ACCURACY = Kind("accuracy study", lambda name: name in (
+    "collisions", "states", "cost", "paired", "transition", "accuracy.csv", "accuracy.md", "accuracy.png",
+    "accuracy.pdf", "collisions.csv", "states.csv", "paired.csv", "paired_runs.csv", "paired_divergence.csv",
+    "accuracy.json", "stiffness.csv", "stiffness_runs.csv", "transition.csv", "transition_bracket.csv",
+    "hard_disk_fit.csv", "stiffness.md"))
+
+
 def run_study(directory: str | Path, cfg: StudyConfig = FULL, *, jobs: int = 1,
-              progress: Callable[[str], None] | None = None) -> StudyResult:
+              progress: Callable[[str], None] | None = None, force: bool = False) -> StudyResult:
     """Run (or reuse) every simulation of the study and write its outputs to directory:
     accuracy.csv, accuracy.md, accuracy.png, collisions.csv, states.csv, paired.csv,
-    paired_runs.csv, paired_divergence.csv, accuracy.json."""
+    paired_runs.csv, paired_divergence.csv, accuracy.json. Files selfprop did not write
+    there are refused unless ``force``, and kept with it."""
     out = Path(directory)
+    with owning(out, ACCURACY, force=force):
+        return _run_study(out, cfg, jobs=jobs, progress=progress)
+
+
+def _run_study(out: Path, cfg: StudyConfig, *, jobs: int, progress: Callable[[str], None] | None) -> StudyResult:
     out.mkdir(parents=True, exist_ok=True)
     say = progress or (lambda _msg: None)
     t0 = time.perf_counter()

@@ -26,6 +26,7 @@ from scipy.signal import lfilter
 
 from selfprop.analysis.stats import autocorrelation, integrated_autocorr_time, mean_with_error
 from selfprop.analysis.verdict import drift_warning, sampling_warning
+from selfprop.ownership import Kind, owning
 from selfprop.scene import scene_from_dict
 from selfprop.workflows.runs import run_scene
 
@@ -129,9 +130,19 @@ GAS: dict[str, Any] = {"name": "gas", "box": {"L": 15.0, "walls": "dissipative"}
 VORTEX: dict[str, Any] = {**GAS, "name": "vortex", "contact": {"Y": 1.0e5, "gamma": 11.0}, "drive": {"a": 5.0}}
 
 
-def run_calibration(out: str | Path) -> list[Path]:
-    """Every table of docs/measurement.md into ``out``; returns the files written."""
+#: the calibration's folder: its tables (selfprop.ownership)
+CALIBRATION = Kind("calibration", lambda name: name in ("ar1_bias.csv", "thermo_bias.csv", "seed_ratios.csv"))
+
+
+def run_calibration(out: str | Path, *, force: bool = False) -> list[Path]:
+    """Every table of docs/measurement.md into ``out``; returns the files written. Files
+    selfprop did not write there are refused unless ``force``, and kept with it."""
     out = Path(out)
+    with owning(out, CALIBRATION, force=force):
+        return _run_calibration(out)
+
+
+def _run_calibration(out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     ar1_bias().to_csv(out / "ar1_bias.csv", index=False)
 

@@ -28,6 +28,7 @@ time and the machine's load.
 from __future__ import annotations
 
 import copy
+import json
 import math
 import os
 import time
@@ -42,6 +43,7 @@ from selfprop.analysis.dump import iter_frames
 from selfprop.analysis.pipeline import analyze
 from selfprop.errors import RunError, SceneError
 from selfprop.files import write_json, write_text
+from selfprop.ownership import Kind, owning
 from selfprop.provenance import run_code_hash as code_hash
 from selfprop.rundir import locked
 from selfprop.scene import Scene, resolve_dt, scene_from_dict, set_dotted
@@ -323,15 +325,16 @@ RUNNERS: dict[str, Callable[[Path, int | None, bool, Progress], dict[str, Any]]]
 }
 
 
+#: an exploration's folder: one folder per section, and the page's record (selfprop.ownership)
+EXPLORATION = Kind("exploration", lambda name: name in ("explore.json", "explore.md", *SECTIONS))
+
+
 def explore(out: str | Path, sections: Sequence[str] = SECTIONS, *, workers: int | None = None, force: bool = False,
             progress: Progress = None) -> dict[str, Any]:
     """Run the given sections into OUT/SECTION (module docstring); write OUT/explore.json and
     OUT/explore.md as each section is done. Sections an earlier call ran there are kept in
     both, each entry with the code hash, workers and load it ran under, so that a page
     made of several calls says so."""
-    import json
-
-
     # checked before the output directory is made (the lock creates it)
     unknown = [s for s in sections if s not in RUNNERS]
     if unknown:
@@ -340,7 +343,7 @@ def explore(out: str | Path, sections: Sequence[str] = SECTIONS, *, workers: int
         raise SceneError("--workers", workers, "must be >= 1", "give e.g. --workers 2, or leave it out (one per core)")
     out = Path(out)
     workers = workers or os.cpu_count() or 1
-    with locked(out, "-o", "explore"):
+    with owning(out, EXPLORATION, force=force), locked(out, "-o", "explore"):
         try:
             earlier = json.loads((out / "explore.json").read_text())["sections"]
         except (OSError, ValueError, KeyError, TypeError):

@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,6 +64,7 @@ from selfprop.analysis.study_figures import (
 )
 from selfprop.files import finite_or_null, write_json
 from selfprop.mapping import to_lammps
+from selfprop.ownership import Kind, owning
 from selfprop.provenance import provenance
 from selfprop.provenance import run_code_hash as physics_version
 from selfprop.scene import DEFAULT_DT_FRACTION
@@ -239,15 +241,29 @@ REPORT_NULL_REASONS = {
 }
 
 
+#: a reproduction's folder: its runs, figures and report (selfprop.ownership)
+REPRODUCTION = Kind("reproduction", lambda name: name in ("runs", "report.json", "report.md")
+                    or re.fullmatch(r"fig[0-9][-\w]*\.(png|pdf|gif|mp4)", name) is not None)
+
+
 def reproduce(mode: str, out: str | Path, *, force: bool = False, workers: int | None = None,
               scheduler: str | None = None, progress: bool = True, movie: bool = False,
               plan: Plan | None = None) -> dict[str, Any]:
     """Run ``make_plan(mode)`` (or ``plan``, for tests with a plan of their own) into ``out``:
-    runs/, fig*.png (and .pdf: ``Plan.formats``), report.json and report.md."""
-    t0 = time.perf_counter()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    runs/, fig*.png (and .pdf: ``Plan.formats``), report.json and report.md. ``out`` is the
+    reproduction's: files selfprop did not write there are refused unless ``force`` (which
+    also redoes every run), and kept with it."""
     plan = plan or make_plan(mode)
+    out = Path(out)
+    with owning(out, REPRODUCTION, force=force):
+        return _reproduce(plan, out, force=force, workers=workers, scheduler=scheduler, progress=progress,
+                          movie=movie)
+
+
+def _reproduce(plan: Plan, out: Path, *, force: bool, workers: int | None, scheduler: str | None,
+               progress: bool, movie: bool) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
     runs = out / "runs"
     chains: dict[str, list[Chain]] = {name: build_chains(spec, runs) for name, spec in plan.sweeps.items()}
     every = [c for cs in chains.values() for c in cs]

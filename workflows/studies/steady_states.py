@@ -25,7 +25,7 @@ from selfprop.errors import RunError
 from selfprop.files import NULL_REASONS, finite_or_null, write_json
 from selfprop.layout import LOG_NAME
 from selfprop.provenance import identity, physics_of, scene_identity
-from selfprop.rundir import RunDir
+from selfprop.rundir import RunDir, run_files
 from selfprop.scene import Scene, scene_from_dict
 from selfprop.timing import Case, interleave, loop_time, median
 from selfprop.workflows.runs import run_in, run_scene
@@ -84,7 +84,8 @@ def balance_residual(df: pd.DataFrame, n_blocks: int = 5) -> tuple[float, float]
 def continuation(start_dir: Path, start_summary: dict[str, Any], scene: Scene, directory: Path) -> Path:
     """Run ``scene`` from start_dir's final restart file in a run directory of its own,
     whose identity names the run it continues; reused when finished. Returns its path."""
-    rd = RunDir(directory, identity({"scene": physics_of(scene), "continues": start_summary["identity"]}))
+    rd = RunDir(directory, identity({"scene": physics_of(scene), "continues": start_summary["identity"]}),
+                writes=run_files(scene, csv=False))
     if rd.check() is None:
         start = str((start_dir / "restart.a").resolve())
         run_in(rd, scene, restart_in=start, csv=False, scene_extra={"continues_from": start})

@@ -18,7 +18,9 @@ from selfprop import mapping
 from selfprop.analysis.stats import Estimate
 from selfprop.analysis.steady import classify_phase
 from selfprop.errors import RunError
+from selfprop.ownership import owning
 from selfprop.workflows.runs import run_scene
+from selfprop.workflows.studies.accuracy import ACCURACY
 from selfprop.workflows.studies.accuracy_config import FULL, QUICK, StatePoint, StudyConfig
 from selfprop.workflows.studies.steady_states import (
     PAIRED_QUANTITIES,
@@ -158,12 +160,19 @@ def hard_disk_fit(bias: pd.DataFrame, quantities: Iterable[str] = ("E", "abs_M")
 
 
 def run_stiffness(directory: str | Path, cfg: StudyConfig = FULL, st: StiffnessConfig = STIFFNESS,
-                  progress: Callable[[str], None] | None = None) -> dict[str, Path]:
+                  progress: Callable[[str], None] | None = None, force: bool = False) -> dict[str, Path]:
     """E, <|M|> and the contact count of each state point against Y at fixed e (paired:
     every Y continues the same equilibrated states, the stiffest Y is the reference), their
     cost, and the transition bracket against Y. Writes stiffness.csv, stiffness_runs.csv,
-    transition.csv, transition_bracket.csv and stiffness.md to directory."""
+    transition.csv, transition_bracket.csv and stiffness.md to directory (the accuracy
+    study's folder kind: files selfprop did not write are refused unless ``force``)."""
     out = Path(directory)
+    with owning(out, ACCURACY, force=force):
+        return _run_stiffness(out, cfg, st, progress)
+
+
+def _run_stiffness(out: Path, cfg: StudyConfig, st: StiffnessConfig,
+                   progress: Callable[[str], None] | None) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     say = progress or (lambda _msg: None)
     cfg = replace(cfg, paired_t_window=st.t_window)

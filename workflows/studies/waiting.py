@@ -37,8 +37,9 @@ from selfprop.analysis.figures import grid, save_study, styled, subplots
 from selfprop.analysis.phase import Transition, add_phases, ensemble_transitions, transitions
 from selfprop.analysis.seeds import aggregate
 from selfprop.errors import SceneError
-from selfprop.files import write_json
+from selfprop.files import finite_or_null, write_json
 from selfprop.mapping import to_lammps
+from selfprop.ownership import Kind, check_folder, owning
 from selfprop.scene import scene_from_dict
 from selfprop.workflows.chain import build_chains
 from selfprop.workflows.refine import run_refined
@@ -59,7 +60,8 @@ Z_AGREE = 2.0
 JSON_NAME = "waiting.json"
 FIGURE_NAME = "waiting"
 #: what DIR may hold without --force (the lock file is rundir's)
-OURS = {"runs", JSON_NAME, JSON_NAME + ".tmp", f"{FIGURE_NAME}.png", f"{FIGURE_NAME}.pdf", ".selfprop.lock"}
+#: the study's folder: the sweeps' runs, waiting.json and the figure (selfprop.ownership)
+WAITING = Kind("waiting study", lambda name: name in ("runs", JSON_NAME, f"{FIGURE_NAME}.png", f"{FIGURE_NAME}.pdf"))
 
 
 def sweep_name(t_step: float) -> str:
@@ -228,13 +230,8 @@ def protocol_cost(t_step: float, rate: float) -> dict[str, Any]:
 
 
 def check_output(out: Path, force: bool) -> None:
-    """Refuse a DIR holding what this module does not write, unless ``force``."""
-    if not out.exists():
-        return
-    foreign = sorted(p.name for p in out.iterdir() if p.name not in OURS)
-    if foreign and not force:
-        raise SceneError("-o", str(out), f"holds files this experiment does not write ({', '.join(foreign[:3])})",
-                         "choose an empty or new directory, or give --force to write beside them")
+    """Refuse a DIR holding what this study does not write, unless ``force`` (selfprop.ownership)."""
+    check_folder(out, WAITING, WAITING.owns, force=force)
 
 
 def run(out: str | Path, plan: dict[float, SweepSpec] | None = None, *, force: bool = False,
@@ -242,7 +239,12 @@ def run(out: str | Path, plan: dict[float, SweepSpec] | None = None, *, force: b
     """Run the plan into ``out`` (finished steps are reused), then :func:`analyse` it."""
     out = Path(out)
     plan = plan or make_plan()
-    check_output(out, force)
+    with owning(out, WAITING, force=force):
+        return _run(out, plan, force=force, workers=workers, progress=progress)
+
+
+def _run(out: Path, plan: dict[float, SweepSpec], *, force: bool, workers: int | None,
+         progress: bool) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     runs = out / "runs"
@@ -300,7 +302,7 @@ def analyse(out: str | Path, plan: dict[float, SweepSpec] | None = None,
     result["recommended_converged"] = conv.get("shortest_converged") is not None
     result["protocol_cost"] = [protocol_cost(r["t_step"], result["rate_disk_steps_per_s"]) for r in records]
     result["figure"] = figure(records, out, result["point"])
-    write_json(out / JSON_NAME, result)
+    write_json(out / JSON_NAME, finite_or_null(result, {"*": "not measured: no seed's leg gave this transition"}))
     return result
 
 
