@@ -42,7 +42,7 @@ import pandas as pd
 from selfprop.analysis.dump import iter_frames
 from selfprop.analysis.pipeline import analyze
 from selfprop.errors import RunError, SceneError
-from selfprop.files import write_json, write_text
+from selfprop.files import finite_or_null, write_json, write_text
 from selfprop.ownership import Kind, owning
 from selfprop.provenance import run_code_hash as code_hash
 from selfprop.rundir import locked
@@ -325,6 +325,8 @@ RUNNERS: dict[str, Callable[[Path, int | None, bool, Progress], dict[str, Any]]]
 }
 
 
+#: why a number of an exploration's JSON is null
+NOT_MEASURED = "not measured: too few runs or seeds give it"
 #: an exploration's folder: one folder per section, and the page's record (selfprop.ownership)
 EXPLORATION = Kind("exploration", lambda name: name in ("explore.json", "explore.md", *SECTIONS))
 
@@ -356,7 +358,8 @@ def explore(out: str | Path, sections: Sequence[str] = SECTIONS, *, workers: int
             wall = time.perf_counter() - t0
             if not res.get("own_files"):
                 (out / name).mkdir(parents=True, exist_ok=True)
-                write_json(out / name / "results.json", {k: v for k, v in res.items() if k != "markdown"})
+                write_json(out / name / "results.json",
+                           finite_or_null({k: v for k, v in res.items() if k != "markdown"}, {"*": NOT_MEASURED}))
                 write_text(out / name / "results.md", res["markdown"])
             record["sections"][name] = {"wall_time_s": wall, "code_hash": code_hash(), "workers": workers,
                                         "loadavg_start": load0, "loadavg_end": os.getloadavg()[0],
@@ -373,7 +376,7 @@ def _write_record(out: Path, record: dict[str, Any]) -> None:
     done = {k: record["sections"][k] for k in SECTIONS if k in record["sections"]}
     record["sections"] = done
     record["total_wall_time_s"] = sum(v["wall_time_s"] for v in done.values())
-    write_json(out / "explore.json", record)
+    write_json(out / "explore.json", finite_or_null(record, {"*": NOT_MEASURED}))
     hashes = {v["code_hash"] for v in done.values()}
     head = (f"# selfprop explore: {len(done)} sections, {record['total_wall_time_s']:.0f} s in all"
             + ("" if len(hashes) == 1 else f" (from {len(hashes)} versions of the code: see explore.json)") + "\n")

@@ -30,7 +30,7 @@ import pandas as pd
 
 from selfprop.analysis.figures import STUDY_DPI, STUDY_SCALE, save, style
 from selfprop.analysis.phase import VORTEX_THRESHOLD, add_phases, bound_text, ensemble_transitions
-from selfprop.files import write_json, write_text
+from selfprop.files import finite_or_null, write_json, write_text
 
 #: the sweep directories under DIR and the grid column of the drive each varies
 SWEEPS = {"noise": "grid_noise", "density": "grid_density_c_star"}
@@ -231,7 +231,7 @@ def write_drives(root: Path, noise: pd.DataFrame, density: pd.DataFrame,
     if shift is not None:
         result["noise_shift"] = shift_result(shift)
         text += "\n" + shift_table(result["noise_shift"])
-    write_json(root / "drives.json", result)
+    write_json(root / "drives.json", finite_or_null(result, {"*": "not measured: no seed's leg gave it"}))
     write_text(root / "drives.md", text)
     import matplotlib
 
