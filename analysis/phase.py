@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from selfprop.analysis.steady import ORDER_THRESHOLD, clear_side
-from selfprop.analysis.verdict import exclusion_note
+from selfprop.analysis.verdict import exclusion_note, steady_flags
 from selfprop.workflows.ensemble import aggregate
 
 #: The phase rule of analysis/steady.py: vortex when |<order>| exceeds the threshold by
@@ -53,6 +53,11 @@ def phase_of(order: float, order_err: float, threshold: float = VORTEX_THRESHOLD
     return "vortex" if abs(order) > threshold else "disordered"
 
 
+def _tags(cell: object) -> tuple[str, ...]:
+    """The tags of a ``failed`` or ``too_short`` cell (a list, or nothing in older tables)."""
+    return tuple(str(t) for t in cell) if isinstance(cell, list | tuple | np.ndarray) else ()
+
+
 @dataclass(frozen=True)
 class Selection:
     """The rows a fit uses, and what it says about the rows it left out."""
@@ -68,14 +73,15 @@ def steady_selection(table: pd.DataFrame, minimum: int,
     """The steady rows of ``table`` when at least ``minimum`` of them are and (``spans``:
     a test and what it asks) they still span what the fit needs, else every row
     (``steady_only = False``). Tables without a ``steady`` column (older sweeps) count as
-    steady. A fit over two steady steps on one side of a crossing, or over one packing
-    fraction, would quote a number the steady windows cannot give."""
+    steady; within one, only ``True`` does (a window too short to judge, ``None``, has not
+    earned it: analysis/verdict.py). A fit over two steady steps on one side of a crossing,
+    or over one packing fraction, would quote a number the steady windows cannot give."""
     if "steady" not in table or not len(table):
         return Selection(table, 0, "", True)
-    ok = table["steady"].fillna(True).astype(bool).to_numpy()
-    tags = table["failed"] if "failed" in table else pd.Series([["not steady"]] * len(table), index=table.index)
-    failed = [() if good else tuple(t if isinstance(t, list | tuple | np.ndarray) else ["not steady"])
-              for good, t in zip(ok, tags, strict=True)]
+    ok = steady_flags(table["steady"])
+    none = pd.Series([[]] * len(table), index=table.index)
+    tags = zip(table.get("failed", none), table.get("too_short", none), strict=True)
+    failed = [() if good else (*_tags(f), *_tags(s)) or ("not steady",) for good, (f, s) in zip(ok, tags, strict=True)]
     note = exclusion_note(failed)
     if int(ok.sum()) >= minimum and (spans is None or spans[0](table[ok])):
         return Selection(table[ok], int((~ok).sum()), note, True)

@@ -17,8 +17,8 @@ Time series (E, M, order) come from the thermo table when it has those columns (
 thermo step, the better statistics), else from the dump, frame by frame. Distributions
 (speeds, density profile, velocity field and correlations) need a dump. The measurement
 window and the phase follow :mod:`selfprop.analysis.steady`; each window gets the verdict of
-:mod:`selfprop.analysis.verdict` (``steady``, ``warnings``), and a window that is not steady
-gets no phase (``undetermined``).
+:mod:`selfprop.analysis.verdict` (``steady``, ``warnings``) on every series it averages, the
+columns ``--column`` maps included, and the phase wherever the data decide it.
 """
 
 from __future__ import annotations

@@ -12,24 +12,14 @@ import pandas as pd
 
 from selfprop.analysis.balance import energy_balance
 from selfprop.analysis.stats import Estimate, mean_with_error
-from selfprop.analysis.steady import NOT_APPLICABLE, classify_phase, measurement_start, phase_rule_exclusions
-from selfprop.analysis.verdict import judge_table
+from selfprop.analysis.steady import NOT_APPLICABLE, decide_phase, measurement_start, phase_rule_exclusions
+from selfprop.analysis.verdict import TABLE_SERIES, judge_table
 from selfprop.rundir import finite_or_null
 from selfprop.scene import Scene
 
-#: quantities averaged over the steady state, and the thermo column each comes from
-OBSERVABLES = {
-    "E": "E",
-    "KE": "KE",
-    "E_el": "E_el",
-    "M": "M",
-    "abs_M": "M",
-    "order": "order",
-    "abs_order": "order",
-    "P_in": "P_in_avg",
-    "P_diss": "P_diss_avg",
-    "n_contacts": "n_contacts",
-}
+#: quantities averaged over the window, and the thermo column each comes from: the series the
+#: verdict judges (every average is judged, analysis/verdict.py)
+OBSERVABLES = TABLE_SERIES
 
 
 def steady_state(df: pd.DataFrame, t_equil: float) -> pd.DataFrame:
@@ -42,13 +32,14 @@ def steady_state(df: pd.DataFrame, t_equil: float) -> pd.DataFrame:
 
 def window_averages(window: pd.DataFrame) -> dict[str, Any]:
     """The averages of a measuring window, with ``_err`` and ``_tau`` (non-finite samples
-    left out), its verdict (analysis/verdict.py: ``steady``, ``warnings``, ``failed``), the
-    phase (of a steady window; 'undetermined' otherwise) and the energy balance: what ``selfprop run``, sweep steps and
-    ``selfprop analyze`` report under the same names. ``balance_residual`` is
+    left out), its verdict (analysis/verdict.py: ``steady``, ``steady_note``, ``warnings``,
+    ``failed``, ``too_short``, ``err_factor``), the phase (analysis/steady.py's
+    :func:`decide_phase`, with ``phase_note`` where it is undetermined) and the energy balance:
+    what ``selfprop run``, sweep steps and ``selfprop analyze`` report under the same names. ``balance_residual`` is
     (injected - dissipated - (E_end - E_start)) / throughput over the window
     (selfprop.analysis.balance.Balance), NaN where the window cannot give it."""
     out: dict[str, Any] = {}
-    order: Estimate | None = None
+    order: tuple[np.ndarray, Estimate] | None = None
     for name, col in OBSERVABLES.items():
         if col not in window:
             continue
@@ -59,11 +50,19 @@ def window_averages(window: pd.DataFrame) -> dict[str, Any]:
         est = mean_with_error(np.abs(x) if name.startswith("abs_") else x)
         out[name], out[f"{name}_err"], out[f"{name}_tau"] = est.mean, est.err, est.tau
         if name == "order":
-            order = est
-    verdict = judge_table(window)
+            order = x, est
+    verdict = judge_table(window, OBSERVABLES)
     out.update(verdict.to_dict())
-    # the phase rule classifies steady windows only: a run still heating up is no phase yet
-    out["phase"] = classify_phase(order) if order is not None and verdict.steady else "undetermined"
+    # decided whenever the data decide it; a drifting order parameter by its two thirds
+    note = "the window has no order parameter"
+    out["phase"] = "undetermined"
+    if order is not None:
+        x, est = order
+        k = x.size // 3
+        thirds = (mean_with_error(x[:k]), mean_with_error(x[-k:])) if "drift:order" in verdict.failed else None
+        out["phase"], note = decide_phase(est, err_factor=verdict.err_factor, thirds=thirds)
+    if note:
+        out["phase_note"] = note
     balance = math.nan
     if len(window) >= 2 and {"time", "P_in_avg", "P_diss_avg", "E"} <= set(window):
         balance = energy_balance(window).residual
@@ -104,5 +103,9 @@ def summarize(df: pd.DataFrame, scene: Scene) -> dict[str, Any]:
         out["En"] = out["E"] * scene.contact.gn / (scene.N * scene.disks.m * scene.drive.a)
         out["En_err"] = out["E_err"] * scene.contact.gn / (scene.N * scene.disks.m * scene.drive.a)
     few = f"the measuring window holds {n} thermo row{'s' if n != 1 else ''}, too few for it"
-    return finite_or_null(out, {"balance_residual": f"{few}, or no injected or dissipated energy",
-                                "*": few})
+    out = finite_or_null(out, {"balance_residual": f"{few}, or no injected or dissipated energy",
+                               "*": few})
+    if out.get("steady", False) is None:
+        # every null of summary.json has its reason: a verdict too short to judge, or with nothing judged
+        out.setdefault("null_reasons", {})["steady"] = out.get("steady_note", "")
+    return out

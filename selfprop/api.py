@@ -40,9 +40,12 @@ class RunResult:
         return pd.read_parquet(self.directory / THERMO_TABLES[0])
 
     @property
-    def steady(self) -> bool:
-        """Whether the measured window passed every test of analysis/verdict.py."""
-        return bool(self.summary.get("steady", False))
+    def steady(self) -> bool | None:
+        """Whether the measured window passed every test of analysis/verdict.py: True, False
+        (a test failed), or None (too short to judge, or nothing judged: ``summary['steady_note']``
+        says which)."""
+        value = self.summary.get("steady", False)
+        return None if value is None else bool(value)
 
     @property
     def warnings(self) -> list[str]:

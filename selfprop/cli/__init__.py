@@ -145,8 +145,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
             v = summary[k]
             print(f"{k:>18} = {v:.6g}" if isinstance(v, float) else f"{k:>18} = {v}")
     print(f"outputs in {out}: log.lammps thermo.parquet thermo.csv summary.json")
-    if not summary.get("steady", True):
+    if summary.get("steady", True) is False:
         print("selfprop: warning: the measured window is not a steady state (summary.json: steady = false):",
+              file=sys.stderr)
+    elif summary.get("steady", True) is None:
+        print("selfprop: warning: the measured window earns no verdict (summary.json: steady = null):",
               file=sys.stderr)
     for w in summary.get("warnings", []):
         print(f"selfprop: warning: {w}", file=sys.stderr)

@@ -94,11 +94,12 @@ def test_vortex_and_gas_phases(gas_run: Path, vortex_run: Path, tmp_path: Path,
     assert vortex["ks_D_pooled"] > gas["ks_D_pooled"]
     assert vortex["kurtosis"] + 3 * vortex["kurtosis_err"] < 3.0
     assert "phase = vortex" in out
-    # the verdict: 160 time units of the vortex are steady; the gas's 4 hold too few
-    # autocorrelation times, so it gets no phase and its warnings go to stderr
-    assert vortex["steady"] and len(vortex["warnings"]) == 0
-    assert not gas["steady"] and gas["phase"] == "undetermined"
-    assert any("autocorrelation times" in w for w in gas["warnings"])
+    # the verdict: 160 time units of the vortex are steady; the gas is still heating up in
+    # its 4 (E drifts) and they hold too few autocorrelation times, but its order parameter
+    # lies clearly below the threshold: the data decide its phase all the same
+    assert vortex["steady"] is True and len(vortex["warnings"]) == 0
+    assert gas["steady"] is False and "drift:E" in list(gas["failed"]) and gas["phase"] == "disordered"
+    assert any("autocorrelation times" in w for w in gas["warnings"]) and gas["err_factor"] > 1
     assert f"warning: {gas['run']}: " in err and "steady = True" in out
 
 

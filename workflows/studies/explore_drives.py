@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from selfprop.analysis.phase import VORTEX_THRESHOLD, add_phases, bound_text, ensemble_transitions
+from selfprop.analysis.verdict import steady_flags
 from selfprop.files import write_json, write_text
 
 #: the sweep directories under DIR and the grid column of the drive each varies
@@ -48,7 +49,7 @@ def window_counts(steps: pd.DataFrame) -> dict[str, Any]:
     for tags in steps.get("failed", pd.Series([[]] * len(steps))):
         if isinstance(tags, list | tuple | np.ndarray):
             kinds.update({str(t).split(":")[0] for t in tags})
-    return {"n_steps": len(steps), "n_steady": int(steps["steady"].fillna(True).astype(bool).sum()),
+    return {"n_steps": len(steps), "n_steady": int(steady_flags(steps["steady"]).sum()),
             "failed_checks": dict(sorted(kinds.items()))}
 
 

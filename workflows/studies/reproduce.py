@@ -60,6 +60,7 @@ from selfprop.analysis.study_figures import (
     fig_snapshot,
     step_dir,
 )
+from selfprop.analysis.verdict import steady_flags
 from selfprop.deck import provenance
 from selfprop.files import write_json
 from selfprop.mapping import to_lammps
@@ -512,7 +513,7 @@ def e_error_ratio(hm: pd.DataFrame) -> dict[str, Any] | None:
 
 
 def _not_steady(rows: pd.DataFrame) -> int:
-    return int((~rows["steady"].fillna(True).astype(bool)).sum()) if "steady" in rows else 0
+    return int((~steady_flags(rows["steady"])).sum()) if "steady" in rows else 0
 
 
 def e_over_a_spread(h: pd.DataFrame) -> list[dict[str, Any]]:

@@ -37,6 +37,7 @@ import pandas as pd
 
 from selfprop.analysis.phase import Transition, add_phases, ensemble_transitions, transitions
 from selfprop.analysis.study_figures import _grid, _save, _style, styled
+from selfprop.analysis.verdict import steady_flags
 from selfprop.errors import SceneError
 from selfprop.files import write_json
 from selfprop.mapping import to_lammps
@@ -119,7 +120,7 @@ def mark_windows(leg: dict[str, Any], t: pd.DataFrame) -> dict[str, Any]:
     """An ensemble leg fitted over every window, with the count of those not steady
     (``n_not_steady``; ``steady_only`` only when there are none)."""
     rows = leg_rows(t, leg["direction"])
-    bad = int((~rows["steady"].fillna(True).astype(bool)).sum()) if "steady" in rows else 0
+    bad = int((~steady_flags(rows["steady"])).sum()) if "steady" in rows else 0
     return {**leg, "n_not_steady": bad, "n_windows": len(rows), "steady_only": bad == 0, "n_excluded": 0,
             "excluded": f"{bad} of {len(rows)} windows not steady, every window fitted" if bad else ""}
 
@@ -144,7 +145,7 @@ def duration_record(t_step: float, table: pd.DataFrame, dt: float) -> dict[str, 
     # parquet gives the tag lists back as arrays
     tags = t["failed"] if "failed" in t else [None] * len(t)
     verdict = aggregate([{"steady": bool(st), "failed": [] if f is None else list(f)}
-                         for st, f in zip(t["steady"].fillna(True), tags, strict=True)], ())
+                         for st, f in zip(steady_flags(t["steady"]), tags, strict=True)], ())
     t_equil = round(t_step * EQUIL_FRACTION, 9)
     refined = t["refine_step"] > 0 if "refine_step" in t else pd.Series(False, index=t.index)
     up, down = _leg(ens, "up"), _leg(ens, "down")
