@@ -386,8 +386,8 @@ def seed_means(table: pd.DataFrame, quantities: Sequence[str] = SEED_MEAN_QUANTI
     or more did (``<q>_within_err`` the mean within-run error beside it, ``<q>_spread`` the
     seeds' standard deviation and ``<q>_ratio`` spread / within, as selfprop.workflows.ensemble's
     aggregate gives them; with one seed ``<q>_err`` stays the within-run error). The
-    within-run error of the gas energy at the reproduction's windows is about half the seed
-    scatter (docs/measurement.md), so this is the error a reproduction quotes for E.
+    reproduction's windows are too short for a calibrated within-run error (its verdict is
+    None there, docs/measurement.md), so this is the error a reproduction quotes for E.
     ``n_seeds`` counts the seeds of the step and ``complete`` says whether every seed of the
     point ran it (the coarse grid: yes; a refined value, which only the seeds whose bracket
     held it visit: usually not). ``phase`` is the seeds' common phase, or "mixed" where they

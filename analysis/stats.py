@@ -21,12 +21,14 @@ part of the variance of the mean by a factor calibrated on AR(1) series of known
 
 with ``tau_slow`` the decay time of the correlated part (:func:`autocorr_times`; tau for
 a single exponential, the slow mode's time for a series whose faster part is noise or a
-quicker mode, as the kinetic energy and the injected power of the gas). The constant ``CAL_R0`` makes the rms pull
-(mean - truth) / err equal to 1 on AR(1) series from 10 autocorrelation times up.
-Measured (docs/measurement.md; ``python -m selfprop.workflows.studies.calibration``): the
-rms pull of windows cut from long stationary runs of the gas and the vortex lies within
-0.8-1.25 from ``ERR_TIMES`` = 25 autocorrelation times of the window's slowest series
-up. Shorter windows may read low by up to ``ERR_TIMES / times``, the ``err_factor`` every
+quicker mode, as the kinetic energy and the injected power of the gas). The constant
+``CAL_R0`` makes the rms pull (mean - truth) / err equal to 1 on AR(1) series: 0.93-1.08
+from 10 autocorrelation times up, where the uncalibrated error's is 1.73 at 10 and 1.33 at
+20. Measured on windows cut from long stationary runs of the gas and the vortex
+(docs/measurement.md; ``python -m selfprop.workflows.studies.calibration``): the rms pull
+lies within 0.8-1.3 from 20 autocorrelation times of the window's slowest series up
+(conservative for the gas's dissipated power, 0.5-0.75). Windows shorter than
+``ERR_TIMES`` = 25 may read low by up to ``ERR_TIMES / times``, the ``err_factor`` every
 :class:`Estimate` carries.
 
 All take 1-D arrays and return plain floats; none assumes a sampling interval.
@@ -42,7 +44,7 @@ from numpy.typing import ArrayLike
 
 #: the calibration of the error bar (module docstring): the correlated part of the variance
 #: of the mean is multiplied by 1 + (CAL_R0 / times)^2 (fitted on AR(1) series, docs/measurement.md)
-CAL_R0 = 36.4
+CAL_R0 = 34.8
 #: autocorrelation times (n / tau_slow) from which the calibrated error bar is right (rms pull
 #: 0.8-1.25 on real runs); below, it may read low by up to ERR_TIMES / times
 ERR_TIMES = 25.0

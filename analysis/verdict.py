@@ -26,15 +26,17 @@ The tests, calibrated on series of known answer (docs/measurement.md; rerun by
 
 * **drift**: the first and last thirds of the window differ, z = |m_last - m_first| /
   (sqrt(6) err), beyond the two-sided ``DRIFT_ALPHA`` quantile of Student's t with
-  nu = n / (2 tau_slow) - 1 degrees of freedom. err is the calibrated error of the whole
-  window's mean (:func:`~selfprop.analysis.stats.mean_with_error`) after removing its
-  linear trend, so a drift does not inflate its own yardstick (without that the
-  statistic saturates at 4/sqrt(6) = 1.6: no drift is ever seen); tau_slow is the longest
-  of the window's series (detrended), so a series whose slow part is another's mode
-  (the gas's P_in and kinetic energy follow E) is held to that mode. On stationary series
-  it fires on at most 3 % of windows per observable from 5 autocorrelation times up (AR(1)
-  of 10 and 30 samples, the gas and the vortex), and detects a linear drift of 15 (20)
-  standard errors of the window's mean on 55-80 % (67-97 %) of windows.
+  nu = n / (2 tau_slow) - 3 degrees of freedom. err is the calibrated error of the whole
+  window's mean (:func:`~selfprop.analysis.stats.mean_with_error`) about its least-squares
+  parabola, so a drift does not inflate its own yardstick (measured about the mean, the
+  statistic saturates at 4/sqrt(6) = 1.6: no drift is ever seen), and a relaxation, which
+  curves, does not pass for a slow fluctuation; tau_slow is the longest of the window's
+  detrended series, so a series whose slow part is another's mode (the gas's P_in and
+  kinetic energy follow E) is held to that mode. Measured on stationary series: at most
+  5 % of AR(1) windows per series from 5 autocorrelation times up (1.4 % from 10), at
+  most 3 % for every series of the gas and the vortex from 3 up but the gas's kinetic
+  energy (7-8 % at 3-5); a linear drift of 20 standard errors of the window's mean is
+  seen on 67-90 % of windows (82 % at 5 autocorrelation times), one of 15 on 54-73 %.
 * **sampling**: the window holds ``MIN_AUTOCORR_TIMES`` (n / tau_slow) of each series, the
   length from which the calibrated error bars are right (rms pull 0.8-1.25 on real runs).
 * **balance**: over the window, the work the drive put in minus the work the dashpots took
@@ -63,7 +65,8 @@ from selfprop.analysis.stats import ERR_TIMES, err_factor, mean_with_error
 from selfprop.analysis.steady import Z
 
 #: two-sided probability that the drift test fires on one stationary series, nominal
-#: (measured: at most 3 % from 5 autocorrelation times up, docs/measurement.md)
+#: (measured, as tau is estimated on the window: at most 5 % from 5 autocorrelation times
+#: up, docs/measurement.md)
 DRIFT_ALPHA = 0.0002
 #: the trend removed before the drift test's yardstick is measured: a parabola
 TREND_ORDER = 2
@@ -71,7 +74,7 @@ TREND_ORDER = 2
 #: told from a slow fluctuation: the drift test answers "too short to judge"
 DRIFT_MIN_TIMES = 10.0
 #: autocorrelation times (n / tau_slow) a window must hold of each series for its error bar to
-#: be calibrated (rms pull 0.8-1.25, docs/measurement.md, "Error bars")
+#: be calibrated (rms pull 0.8-1.3 on the gas and the vortex, docs/measurement.md)
 MIN_AUTOCORR_TIMES = ERR_TIMES
 #: energy-balance residual allowed, relative to the injected power, beyond Z standard errors
 BALANCE_TOL = 0.01

@@ -97,7 +97,7 @@ def test_a_short_stationary_window_is_too_short_never_drifting() -> None:
 @pytest.mark.parametrize("tau,times,trials", [(10.0, 5, 400), (10.0, 20, 400), (30.0, 100, 150)])
 def test_stationary_ar1_windows_rarely_drift(tau: float, times: int, trials: int) -> None:
     """At most 5 % false alarms per observable from 5 autocorrelation times up
-    (docs/measurement.md measures 0.3-3 %)."""
+    (docs/measurement.md measures 0-5.1 % at 5, at most 1.4 % from 10)."""
     n = round(times * tau)
     alarms = sum(drift_warning("x", ar1(tau, n, seed=1000 * times + s)) is not None for s in range(trials))
     assert alarms <= at_most(0.05, trials)
@@ -116,7 +116,7 @@ def test_a_series_with_two_time_scales_rarely_drifts() -> None:
 @pytest.mark.parametrize("times,drift,power", [(5, 20, 0.45), (100, 15, 0.55), (100, 20, 0.8)])
 def test_the_drift_test_sees_a_steady_drift(times: int, drift: float, power: float) -> None:
     """A linear drift of ``drift`` standard errors of the window's mean from start to end
-    is seen on at least ``power`` of the windows (measured: 0.65, 0.68, 0.92)."""
+    is seen on at least ``power`` of the windows (measured: 0.82, 0.62, 0.90)."""
     tau, trials = 10.0, 200
     n = round(times * tau)
     phi = (2 * tau - 1) / (2 * tau + 1)

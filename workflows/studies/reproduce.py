@@ -165,7 +165,8 @@ def make_plan(mode: str) -> Plan:
     As = [1.0] if quick else [0.1, 1.0]
     # the phase diagram's protocol and seeds at its (L = 15, C = 0.45) point: the chains of
     # the a it shares with the phase diagram are the same runs (one identity, run once),
-    # and fig1 quotes each energy's seed error (the within-run one is low: docs/measurement.md)
+    # and fig1 quotes each energy's seed error (the windows are too short for a calibrated
+    # within-run one: docs/measurement.md)
     plan.sweeps["hysteresis"] = SweepSpec("hysteresis", base_scene(),
                                           {"drive.a": [*As, HYSTERESIS_A_ONLY], "disks.seed": SEEDS},
                                           "contact.gamma", coarse, "up_down", refine=list(REFINE), settle=SETTLE)
