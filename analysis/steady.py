@@ -8,9 +8,10 @@ wins, since a vortex can keep building up after E has settled. MSER only searche
 first half of what is left, so a drift never eats the whole series.
 
 Phase rule: from the signed time average of the order parameter
-``<order> +- err`` (err calibrated, :func:`~selfprop.analysis.stats.mean_with_error`,
-and multiplied by the window's ``err_factor`` where the window is too short for a
-calibrated error: the factor by which it may read low),
+``<order> +- err``, err the calibrated error of
+:func:`~selfprop.analysis.stats.mean_with_error`, which its calibration already inflates
+where the window is short (4-fold at 9 autocorrelation times; +- 2 err covers 87 % of
+AR(1) windows of 3 autocorrelation times, 92 % of 5 and 93-95 % from 10, docs/measurement.md),
 
 * ``vortex`` when ``|<order>| - Z err > ORDER_THRESHOLD``,
 * ``disordered`` when ``|<order>| + Z err < ORDER_THRESHOLD``,
@@ -211,7 +212,9 @@ def classify_phase(order: Estimate, threshold: float = ORDER_THRESHOLD, z: float
 
 def decide_phase(order: Estimate, threshold: float = ORDER_THRESHOLD, z: float = Z, *, err_factor: float = 1.0,
                  thirds: tuple[Estimate, Estimate] | None = None) -> tuple[str, str]:
-    """(phase, note): the rule above on <order>, its error inflated by ``err_factor``; the
+    """(phase, note): the rule above on <order>, its error multiplied by ``err_factor``
+    (1 in the summaries: the calibrated error is inflated on short windows already; a
+    caller that wants the bound of the window's ``err_factor`` as well passes it); the
     note says why a phase is undetermined ('' when decided). ``thirds``, the estimates of
     the first and last thirds of a window whose order parameter drifts: the phase both
     agree on, 'undetermined' where they do not."""

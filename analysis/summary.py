@@ -60,7 +60,7 @@ def window_averages(window: pd.DataFrame) -> dict[str, Any]:
         x, est = order
         k = x.size // 3
         thirds = (mean_with_error(x[:k]), mean_with_error(x[-k:])) if "drift:order" in verdict.failed else None
-        out["phase"], note = decide_phase(est, err_factor=verdict.err_factor, thirds=thirds)
+        out["phase"], note = decide_phase(est, thirds=thirds)
     if note:
         out["phase_note"] = note
     balance = math.nan

@@ -266,3 +266,16 @@ def test_calibration_ratios_are_exact_on_handmade_summaries() -> None:
     k = np.arange(1, n)
     exact = math.sqrt(1 / n * (1 + 2 * np.sum((1 - k / n) * phi**k)))
     assert sem_of_length(ar1(tau, 400_000, seed=6), n) == pytest.approx(exact, rel=0.03)
+
+
+@pytest.mark.parametrize("example,phase", [("gas", "disordered"), ("vortex-snapshot", "vortex")])
+def test_the_readme_examples_as_written_get_their_phases(example: str, phase: str, tmp_path: Path) -> None:
+    """examples/gas.toml and examples/vortex-snapshot.toml as written (20 time units
+    measured): the data decide their phases (the vortex's <order> = -0.815 +- 0.002 printed
+    'undetermined' before); their windows are too short for calibrated error bars, which the
+    verdict says (null, never drifting) until a longer window earns it (issue 23, item 5)."""
+    scene = Path(__file__).resolve().parents[2] / "examples" / f"{example}.toml"
+    assert main(["run", str(scene), "-o", str(tmp_path / example)]) == 0
+    s = json.loads((tmp_path / example / "summary.json").read_text())
+    assert s["phase"] == phase and s["steady"] is None and s["failed"] == []
+    assert s["null_reasons"]["steady"].startswith("too short") and s["err_factor"] > 1
