@@ -22,7 +22,8 @@ part of the variance of the mean by a factor calibrated on AR(1) series of known
 with ``tau_slow`` the decay time of the correlated part (:func:`autocorr_times`; tau for
 a single exponential, the slow mode's time for a series whose faster part is noise or a
 quicker mode, as the kinetic energy and the injected power of the gas). The constant
-``CAL_R0`` makes the rms pull (mean - truth) / err equal to 1 on AR(1) series: 0.93-1.08
+``CAL_R0`` makes the rms pull (mean - truth) / err equal to 1 on AR(1) series (the fit
+runs from ``CAL_MIN_TIMES`` = 10 up; shorter windows get the factor at 10): 0.93-1.08
 from 10 autocorrelation times up, where the uncalibrated error's is 1.73 at 10 and 1.33 at
 20. Measured on windows cut from long stationary runs of the gas and the vortex
 (docs/measurement.md; ``python -m selfprop.workflows.studies.calibration``): the rms pull
@@ -45,6 +46,8 @@ from numpy.typing import ArrayLike
 #: the calibration of the error bar (module docstring): the correlated part of the variance
 #: of the mean is multiplied by 1 + (CAL_R0 / times)^2 (fitted on AR(1) series, docs/measurement.md)
 CAL_R0 = 34.8
+#: the shortest window (n / tau_slow) the calibration is fitted on; shorter ones get its factor
+CAL_MIN_TIMES = 10.0
 #: autocorrelation times (n / tau_slow) from which the calibrated error bar is right (rms pull
 #: 0.8-1.25 on real runs); below, it may read low by up to ERR_TIMES / times
 ERR_TIMES = 25.0
@@ -155,7 +158,8 @@ def autocorr_times(x: ArrayLike, mintime: int = MINTIME) -> tuple[float, float]:
 
 def calibrated_variance(var: float, n: int, tau: float, tau_slow: float) -> float:
     """The variance of the mean of n samples of variance ``var`` (module docstring)."""
-    times = n / max(tau_slow, tau, 0.5)
+    # the factor is fitted from CAL_MIN_TIMES up: below, it is held there, not extrapolated
+    times = max(n / max(tau_slow, tau, 0.5), CAL_MIN_TIMES)
     return var / n * (1.0 + (2.0 * tau - 1.0) * (1.0 + (CAL_R0 / times) ** 2))
 
 

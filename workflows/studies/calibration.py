@@ -35,6 +35,7 @@ from scipy.optimize import minimize_scalar
 from scipy.signal import lfilter
 
 from selfprop.analysis.stats import (
+    CAL_MIN_TIMES,
     CAL_R0,
     autocorr_times,
     autocorrelation,
@@ -105,7 +106,7 @@ def fit_cal_r0(replicas_budget: float = 2e6, seed: int = 3) -> float:
         total = 0.0
         for n, p in cases:
             tau, slow, var, mean = p.T
-            times = n / np.maximum(np.maximum(slow, tau), 0.5)
+            times = np.maximum(n / np.maximum(np.maximum(slow, tau), 0.5), CAL_MIN_TIMES)
             v = var / n * (1 + (2 * tau - 1) * (1 + (r0 / times) ** 2))
             total += math.log(math.sqrt(float(np.mean(mean**2 / v)))) ** 2
         return total
