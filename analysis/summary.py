@@ -23,8 +23,8 @@ import pandas as pd
 
 from selfprop.analysis.balance import energy_balance
 from selfprop.analysis.stats import Estimate, mean_with_error
-from selfprop.analysis.steady import NOT_APPLICABLE, classify_phase, measurement_start, phase_rule_exclusions
-from selfprop.analysis.verdict import judge_table
+from selfprop.analysis.steady import NOT_APPLICABLE, decide_phase, measurement_start, phase_rule_exclusions
+from selfprop.analysis.verdict import TABLE_SERIES, judge_table
 from selfprop.files import finite_or_null, write_json
 from selfprop.layout import SUMMARY, THERMO_TABLES
 from selfprop.provenance import source_hash
@@ -37,19 +37,9 @@ ANALYSIS_MODULES = (__name__,)
 #: what a run's record (run.json) passes on to its summary as it is
 RECORD_FIELDS = ("wall_time_s", "np", "resumed", "t_offset")
 
-#: quantities averaged over the steady state, and the thermo column each comes from
-OBSERVABLES = {
-    "E": "E",
-    "KE": "KE",
-    "E_el": "E_el",
-    "M": "M",
-    "abs_M": "M",
-    "order": "order",
-    "abs_order": "order",
-    "P_in": "P_in_avg",
-    "P_diss": "P_diss_avg",
-    "n_contacts": "n_contacts",
-}
+#: quantities averaged over the window, and the thermo column each comes from: the series the
+#: verdict judges (every average is judged, analysis/verdict.py)
+OBSERVABLES = TABLE_SERIES
 
 
 def steady_state(df: pd.DataFrame, t_equil: float) -> pd.DataFrame:
@@ -78,15 +68,16 @@ def averaged_power_rows(window: pd.DataFrame, driven: bool) -> np.ndarray:
 
 def window_averages(window: pd.DataFrame, *, driven: bool = False) -> dict[str, Any]:
     """The averages of a measuring window, with ``_err`` and ``_tau`` (non-finite samples
-    left out), its verdict (analysis/verdict.py: ``steady``, ``warnings``, ``failed``), the
-    phase (of a steady window; 'undetermined' otherwise) and the energy balance: what ``selfprop run``, sweep steps and
-    ``selfprop analyze`` report under the same names. ``balance_residual`` is
+    left out), its verdict (analysis/verdict.py: ``steady``, ``steady_note``, ``warnings``,
+    ``failed``, ``too_short``, ``err_factor``), the phase (analysis/steady.py's
+    :func:`decide_phase`, with ``phase_note`` where it is undetermined) and the energy balance:
+    what ``selfprop run``, sweep steps and ``selfprop analyze`` report under the same names. ``balance_residual`` is
     (injected - dissipated - (E_end - E_start)) / throughput over the window
     (selfprop.analysis.balance.Balance), NaN where the window cannot give it. ``driven``: the
     run has a drive, so a power average of exactly 0 is one not yet computed
     (:func:`averaged_power_rows`); P_in and P_diss are NaN when no row has one."""
     out: dict[str, Any] = {}
-    order: Estimate | None = None
+    order: tuple[np.ndarray, Estimate] | None = None
     averaged = averaged_power_rows(window, driven)
     for name, col in OBSERVABLES.items():
         if col not in window:
@@ -103,11 +94,19 @@ def window_averages(window: pd.DataFrame, *, driven: bool = False) -> dict[str, 
         est = mean_with_error(np.abs(x) if name.startswith("abs_") else x)
         out[name], out[f"{name}_err"], out[f"{name}_tau"] = est.mean, est.err, est.tau
         if name == "order":
-            order = est
-    verdict = judge_table(window)
+            order = x, est
+    verdict = judge_table(window, OBSERVABLES)
     out.update(verdict.to_dict())
-    # the phase rule classifies steady windows only: a run still heating up is no phase yet
-    out["phase"] = classify_phase(order) if order is not None and verdict.steady else "undetermined"
+    # decided whenever the data decide it; a drifting order parameter by its two thirds
+    note = "the window has no order parameter"
+    out["phase"] = "undetermined"
+    if order is not None:
+        x, est = order
+        k = x.size // 3
+        thirds = (mean_with_error(x[:k]), mean_with_error(x[-k:])) if "drift:order" in verdict.failed else None
+        out["phase"], note = decide_phase(est, thirds=thirds)
+    if note:
+        out["phase_note"] = note
     balance = math.nan
     if len(window) >= 2 and {"time", "P_in_avg", "P_diss_avg", "E"} <= set(window):
         balance = energy_balance(window).residual
@@ -149,8 +148,12 @@ def summarize(df: pd.DataFrame, scene: Scene) -> dict[str, Any]:
         out["En_err"] = out["E_err"] * scene.contact.gn / (scene.N * scene.disks.m * scene.drive.a)
     few = f"the measuring window holds {n} thermo row{'s' if n != 1 else ''}, too few for it"
     no_power = {k: NO_POWER_AVERAGE for k in ("P_in", "P_in_err", "P_in_tau", "P_diss", "P_diss_err", "P_diss_tau")}
-    return finite_or_null(out, {"balance_residual": f"{few}, or no injected or dissipated energy",
-                                **(no_power if "P_in" in out and not math.isfinite(out["P_in"]) else {}), "*": few})
+    out = finite_or_null(out, {"balance_residual": f"{few}, or no injected or dissipated energy",
+                               **(no_power if "P_in" in out and not math.isfinite(out["P_in"]) else {}), "*": few})
+    if out.get("steady", False) is None:
+        # every null of summary.json has its reason: a verdict too short to judge, or with nothing judged
+        out.setdefault("null_reasons", {})["steady"] = out.get("steady_note", "")
+    return out
 
 
 def analysis_hash() -> str:

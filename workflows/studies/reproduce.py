@@ -62,6 +62,7 @@ from selfprop.analysis.study_figures import (
     fig_snapshot,
     step_dir,
 )
+from selfprop.analysis.verdict import steady_flags
 from selfprop.files import finite_or_null, write_json
 from selfprop.mapping import to_lammps
 from selfprop.ownership import Kind, owning
@@ -163,7 +164,8 @@ def make_plan(mode: str) -> Plan:
     As = [1.0] if quick else [0.1, 1.0]
     # the phase diagram's protocol and seeds at its (L = 15, C = 0.45) point: the chains of
     # the a it shares with the phase diagram are the same runs (one identity, run once),
-    # and fig1 quotes each energy's seed error (the within-run one is low: docs/measurement.md)
+    # and fig1 quotes each energy's seed error (the windows are too short for a calibrated
+    # within-run one: docs/measurement.md)
     plan.sweeps["hysteresis"] = SweepSpec("hysteresis", base_scene(),
                                           {"drive.a": [*As, HYSTERESIS_A_ONLY], "disks.seed": SEEDS},
                                           "contact.gamma", coarse, "up_down", refine=list(REFINE), settle=SETTLE)
@@ -536,7 +538,7 @@ def e_error_ratio(hm: pd.DataFrame) -> dict[str, Any] | None:
 
 
 def _not_steady(rows: pd.DataFrame) -> int:
-    return int((~rows["steady"].fillna(True).astype(bool)).sum()) if "steady" in rows else 0
+    return int((~steady_flags(rows["steady"])).sum()) if "steady" in rows else 0
 
 
 def e_over_a_spread(h: pd.DataFrame) -> list[dict[str, Any]]:
