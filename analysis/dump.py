@@ -33,6 +33,14 @@ A last frame cut off mid-write (a run killed while dumping) is dropped with a
 of the file, an empty file or missing columns raise
 :class:`~selfprop.analysis.errors.InputError`.
 
+GSD files (HOOMD-blue's format, ``selfprop export`` writes them) are read here too, through
+the ``gsd`` package, into the same :class:`Frame` objects: :func:`scan_dump` recognises one
+by its first bytes and :func:`iter_frames` reads it whatever the engine. The standard
+chunks are single precision; where the file holds selfprop's double-precision copies
+(``log/particles/selfprop/*``, written by :mod:`selfprop.analysis.export`) they are read
+instead, so a dump and its export give the same frames to the bit. A GSD box is periodic
+unless ``log/selfprop/boundary`` gives LAMMPS's flags.
+
 Positions are measured from the box's lower corner (MDAnalysis's convention): a frame's
 box is ``[0, lx] x [0, ly]`` and its centre ``(lx/2, ly/2)``; ``origin`` keeps the file's
 ``(xlo, ylo)``.
@@ -60,7 +68,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from selfprop.analysis.errors import InputError, TruncatedDumpWarning
-from selfprop.errors import check_regular_file
+from selfprop.errors import check_regular_file, one_line
 
 ENGINES = ("columnar", "mdanalysis")
 
@@ -121,6 +129,7 @@ class DumpIndex:
     frames: tuple[FrameHeader, ...]
     truncated: bool  # a cut-off last frame was dropped
     compression: str | None = None  # a key of COMPRESSIONS; offsets are then in the decompressed text
+    format: str = "lammps"  # or "gsd": then a frame's start, atoms and end are its index in the file
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -163,6 +172,7 @@ class Frame:
     radius: np.ndarray | None  # (n,) or None when not dumped
     mass: np.ndarray | None  # (n,) or None when not dumped
     boundary: tuple[str, str] = ("ff", "ff")  # LAMMPS's flags of the x and y edges (lo, hi)
+    types: np.ndarray | None = None  # (n,) int64 LAMMPS atom types, or None when not dumped
 
     @property
     def n(self) -> int:
@@ -205,11 +215,14 @@ def check_columns(path: Path, columns: tuple[str, ...]) -> None:
 
 
 def scan_dump(path: str | Path) -> DumpIndex:
-    """Index the complete frames of a dump (one pass; warns if the last frame was cut off)."""
+    """Index the complete frames of a dump (one pass; warns if the last frame was cut off);
+    a GSD file is indexed by :func:`scan_gsd`."""
     p = Path(path)
     if check_regular_file(p, "dump file", "give the path of a LAMMPS dump custom file or of a run directory",
                           directory_ok=True, error=InputError) and p.is_dir():
         raise _problem(p, "is a directory", "give the dump file inside it, or pass the directory to 'selfprop analyze'")
+    if is_gsd(p):
+        return scan_gsd(p)
     try:
         fh = open(p, "rb")
     except OSError as exc:
@@ -484,6 +497,8 @@ def iter_frames(
         raise ValueError(f"every = {every} must be >= 1 (1 reads every frame)")
     index = source if isinstance(source, DumpIndex) else scan_dump(source)
     chosen = range(len(index))[start:stop:every]
+    if index.format == "gsd":  # one reader, the gsd package's, whatever the engine
+        return _iter_gsd(index, chosen)
     if engine == "columnar":
         return _iter_columnar(index, chosen)
     return _iter_mdanalysis(index, chosen)
@@ -500,10 +515,11 @@ def read_frame(source: str | Path | DumpIndex, i: int, *, engine: str = "columna
 
 
 def _frame(h: FrameHeader, ids: np.ndarray, pos: np.ndarray, vel: np.ndarray,
-           radius: np.ndarray | None, mass: np.ndarray | None) -> Frame:
+           radius: np.ndarray | None, mass: np.ndarray | None, types: np.ndarray | None = None) -> Frame:
     lx, ly = h.lengths
     (xlo, _), (ylo, _), _ = h.bounds
-    return Frame(h.step, lx, ly, (xlo, ylo), h.periodic, ids, pos, vel, radius, mass, (h.boundary[0], h.boundary[1]))
+    return Frame(h.step, lx, ly, (xlo, ylo), h.periodic, ids, pos, vel, radius, mass, (h.boundary[0], h.boundary[1]),
+                 types)
 
 
 def check_flat(p: Path, h: FrameHeader, vel: np.ndarray, z: np.ndarray | None, vz: np.ndarray | None) -> None:
@@ -552,7 +568,7 @@ def _parse_block(p: Path, h: FrameHeader, block: bytes) -> Frame:
     cols = h.columns
     conv = _position_columns(cols)
     assert conv is not None  # check_columns
-    names = ["id", conv[0], conv[1], "vx", "vy"] + [c for c in ("radius", "mass", conv[2], "vz") if c in cols]
+    names = ["id", conv[0], conv[1], "vx", "vy"] + [c for c in ("radius", "mass", conv[2], "vz", "type") if c in cols]
     use = [cols.index(c) for c in names]
     n = h.n_atoms
     table = _read_table(block, use, len(cols), n)
@@ -570,7 +586,9 @@ def _parse_block(p: Path, h: FrameHeader, block: bytes) -> Frame:
     extra = {name: t[:, k] for k, name in enumerate(names) if k >= 5}
     vel = t[:, 3:5].copy()
     check_flat(p, h, vel, extra.get(conv[2]), extra.get("vz"))
-    return _frame(h, t[:, 0].astype(np.int64), pos, vel, extra.get("radius"), extra.get("mass"))
+    types = extra.get("type")
+    return _frame(h, t[:, 0].astype(np.int64), pos, vel, extra.get("radius"), extra.get("mass"),
+                  None if types is None else types.astype(np.int64))
 
 
 def _read_table(block: bytes, use: list[int], ncols: int, n: int) -> np.ndarray | None:
@@ -617,8 +635,16 @@ def _read_whitespace(block: bytes, use: list[int]) -> np.ndarray:
     return _read_pandas(block, use, r"\s+")
 
 
+#: how to get the reference reader, which is an extra (pyproject.toml's ``mdanalysis``)
+MDANALYSIS_INSTALL = 'pip install "selfprop[mdanalysis]" (or pip install MDAnalysis)'
+
+
 def _iter_mdanalysis(index: DumpIndex, chosen: range) -> Iterator[Frame]:
-    from MDAnalysis.coordinates.LAMMPS import DumpReader
+    try:
+        from MDAnalysis.coordinates.LAMMPS import DumpReader
+    except ModuleNotFoundError:
+        raise InputError("--engine", "mdanalysis", "needs MDAnalysis, which is not installed",
+                         f"{MDANALYSIS_INSTALL}, or use the default columnar reader") from None
 
     p = index.path
     cols = index.columns
@@ -630,7 +656,7 @@ def _iter_mdanalysis(index: DumpIndex, chosen: range) -> Iterator[Frame]:
         raise _problem(p, "changes its number of atoms between frames, which MDAnalysis cannot read",
                        "use the columnar engine (--engine columnar)")
     full_v = all(c in cols for c in ("vx", "vy", "vz"))
-    extra = ["id"] + ([] if full_v else ["vx", "vy"]) + [c for c in ("radius", "mass") if c in cols]
+    extra = ["id"] + ([] if full_v else ["vx", "vy"]) + [c for c in ("radius", "mass", "type") if c in cols]
     scaled = conv[0].startswith("xs")
     # dt is only used for ts.time, which we do not read; giving it silences MDAnalysis's warning
     reader = DumpReader(str(p), additional_columns=extra, dt=1.0)
@@ -659,6 +685,162 @@ def _iter_mdanalysis(index: DumpIndex, chosen: range) -> Iterator[Frame]:
             ids = np.asarray(ts.data["id"]).astype(np.int64)
             radius = np.asarray(ts.data["radius"], dtype=np.float64) if "radius" in cols else None
             mass = np.asarray(ts.data["mass"], dtype=np.float64) if "mass" in cols else None
-            yield _frame(h, ids, pos, vel, radius, mass)
+            types = np.asarray(ts.data["type"]).astype(np.int64) if "type" in cols else None
+            yield _frame(h, ids, pos, vel, radius, mass, types)
     finally:
         reader.close()
+
+
+# ------------------------------------------------------------------------ GSD files
+#: the first bytes of every GSD file (its magic number, 0x65DF65DF65DF65DF little-endian)
+GSD_MAGIC = b"\xdf\x65\xdf\x65\xdf\x65\xdf\x65"
+#: selfprop's chunks beside HOOMD's schema (``selfprop export``): LAMMPS's view of a frame
+#: at full precision, which HOOMD, OVITO and freud ignore and :func:`_iter_gsd` prefers
+GSD_ID = "log/particles/selfprop/id"
+GSD_POSITION = "log/particles/selfprop/position"  # (N, 2) float64, from the box's lower corner
+GSD_VELOCITY = "log/particles/selfprop/velocity"  # (N, 2) float64
+GSD_RADIUS = "log/particles/selfprop/radius"  # (N,) float64
+GSD_MASS = "log/particles/selfprop/mass"  # (N,) float64, only where the dump had masses
+GSD_BOX_LO = "log/selfprop/box_lo"  # (xlo, ylo, zlo) float64
+GSD_BOX_HI = "log/selfprop/box_hi"  # (xhi, yhi, zhi) float64
+GSD_BOUNDARY = "log/selfprop/boundary"  # LAMMPS's six boundary letters (e.g. b"ffffpp") as uint8
+GSD_TIME = "log/selfprop/time"  # (1,) float64: step x dt
+GSD_DT = "log/selfprop/dt"  # (1,) float64
+
+
+def is_gsd(path: str | Path) -> bool:
+    """Whether a file starts like a GSD file."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(len(GSD_MAGIC)) == GSD_MAGIC
+    except OSError:
+        return False
+
+
+class _GSDChunks:
+    """HOOMD's rule for a chunk a frame does not hold: frame 0's value, else the schema's
+    default (gsd writes a chunk only where it differs from frame 0's)."""
+
+    def __init__(self, fl: object) -> None:
+        self.fl = fl
+
+    def get(self, i: int, name: str) -> np.ndarray | None:
+        fl = self.fl
+        for j in (i, 0):
+            if fl.chunk_exists(j, name):  # type: ignore[attr-defined]
+                return np.asarray(fl.read_chunk(j, name))  # type: ignore[attr-defined]
+        return None
+
+
+def _gsd_open(p: Path) -> object:
+    import gsd.fl
+
+    try:
+        fl = gsd.fl.open(str(p), "r")
+    except (RuntimeError, OSError, ValueError) as exc:
+        raise _problem(p, f"is not a readable GSD file ({one_line(str(exc))})",
+                       "give a GSD file written by HOOMD-blue, OVITO or selfprop export") from None
+    if fl.schema != "hoomd":
+        fl.close()
+        raise _problem(p, f"is a GSD file of the schema {fl.schema!r}, not 'hoomd'",
+                       "give a HOOMD-blue trajectory (selfprop export writes one)")
+    return fl
+
+
+def _gsd_boundary(raw: np.ndarray | None) -> tuple[str, str, str]:
+    if raw is None:
+        return ("pp", "pp", "pp")  # HOOMD's boxes are periodic
+    text = bytes(np.asarray(raw, dtype=np.uint8)).decode("ascii", errors="replace")
+    if len(text) != 6 or any(c not in "pfsm" for c in text):
+        return ("pp", "pp", "pp")
+    return text[0:2], text[2:4], text[4:6]
+
+
+def scan_gsd(path: str | Path) -> DumpIndex:
+    """Index a HOOMD-schema GSD file: every frame's step, N and box (``gsd.fl``, no
+    particle data read). Its columns name what :func:`_iter_gsd` reads, in a dump's words."""
+    p = Path(path)
+    fl = _gsd_open(p)
+    try:
+        chunks = _GSDChunks(fl)
+        n = int(fl.nframes)  # type: ignore[attr-defined]
+        if n == 0:
+            raise _problem(p, "holds no frame", "export a run that wrote at least one frame")
+        frames: list[FrameHeader] = []
+        for i in range(n):
+            step_raw = chunks.get(i, "configuration/step")
+            n_raw = chunks.get(i, "particles/N")
+            box = chunks.get(i, "configuration/box")
+            box = np.array([1.0, 1.0, 1.0, 0, 0, 0]) if box is None else box.astype(np.float64)
+            if np.any(box[3:] != 0):
+                raise _problem(p, f"has a triclinic (tilted) box at frame {i}: the disk observables are defined on "
+                                  "an orthogonal box only", "analyse a run in an orthogonal box")
+            lo_raw, hi_raw = chunks.get(i, GSD_BOX_LO), chunks.get(i, GSD_BOX_HI)
+            if lo_raw is not None and hi_raw is not None:
+                lo, hi = lo_raw.astype(np.float64), hi_raw.astype(np.float64)
+            else:  # HOOMD's box is centred on the origin
+                lo, hi = -box[:3] / 2, box[:3] / 2
+            bounds = ((float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1])), (float(lo[2]), float(hi[2])))
+            step = int(step_raw[0]) if step_raw is not None else 0
+            _check_box(p, step, list(bounds))
+            columns = ["id", "x", "y", "z"]
+            if chunks.get(i, "particles/velocity") is not None or chunks.get(i, GSD_VELOCITY) is not None:
+                columns += ["vx", "vy", "vz"]
+            columns += [c for c, names in (("radius", ("particles/diameter", GSD_RADIUS)),
+                                           ("mass", ("particles/mass", GSD_MASS)))
+                        if any(chunks.get(i, nm) is not None for nm in names)]
+            columns.append("type")
+            _append(frames, FrameHeader(step, int(n_raw[0]) if n_raw is not None else 0, bounds,
+                                        _gsd_boundary(chunks.get(i, GSD_BOUNDARY)), tuple(columns), i, i, i))
+    finally:
+        fl.close()  # type: ignore[attr-defined]
+    check_columns(p, frames[0].columns)
+    _check_steps(p, frames, None)
+    return DumpIndex(p, tuple(frames), False, None, "gsd")
+
+
+def _iter_gsd(index: DumpIndex, chosen: range) -> Iterator[Frame]:
+    import gsd.hoomd
+
+    p = index.path
+    fl = _gsd_open(p)
+    chunks = _GSDChunks(fl)
+    try:
+        with gsd.hoomd.open(str(p), "r") as traj:
+            for i in chosen:
+                h = index.frames[i]
+                check_columns(p, h.columns)
+                g = traj[i]
+                n = h.n_atoms
+                lx, ly = h.lengths
+                exact = chunks.get(i, GSD_POSITION)
+                if exact is not None and exact.shape == (n, 2):
+                    pos = exact.astype(np.float64)
+                    vel = np.asarray(chunks.get(i, GSD_VELOCITY), dtype=np.float64).reshape(n, 2)
+                else:
+                    pos = np.asarray(g.particles.position[:, :2], dtype=np.float64) + np.array([lx / 2, ly / 2])
+                    vel = np.asarray(g.particles.velocity[:, :2], dtype=np.float64)
+                ids_raw = chunks.get(i, GSD_ID)
+                ids = ids_raw.astype(np.int64) if ids_raw is not None and ids_raw.shape == (n,) else \
+                    np.arange(1, n + 1, dtype=np.int64)
+                radius = mass = None
+                if "radius" in h.columns:
+                    r = chunks.get(i, GSD_RADIUS)
+                    radius = r.astype(np.float64) if r is not None and r.shape == (n,) else \
+                        np.asarray(g.particles.diameter, dtype=np.float64) / 2
+                if "mass" in h.columns:
+                    m = chunks.get(i, GSD_MASS)
+                    mass = m.astype(np.float64) if m is not None and m.shape == (n,) else \
+                        np.asarray(g.particles.mass, dtype=np.float64)
+                names = list(g.particles.types)
+                typeid = np.asarray(g.particles.typeid, dtype=np.int64)
+                # LAMMPS's types are numbers; a HOOMD name such as "A" becomes its index + 1
+                numbers = [int(t) if t.isdigit() else k + 1 for k, t in enumerate(names)]
+                types = np.asarray(numbers, dtype=np.int64)[typeid] if n else np.empty(0, np.int64)
+                check_flat(p, h, vel, np.asarray(g.particles.position[:, 2], dtype=np.float64),
+                           np.asarray(g.particles.velocity[:, 2], dtype=np.float64))
+                order = np.argsort(ids, kind="stable")
+                yield _frame(h, ids[order], pos[order], vel[order], None if radius is None else radius[order],
+                             None if mass is None else mass[order], types[order])
+    finally:
+        fl.close()  # type: ignore[attr-defined]

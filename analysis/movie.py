@@ -25,7 +25,7 @@ import numpy as np
 from selfprop.analysis.dump import Frame, iter_frames
 from selfprop.analysis.errors import InputError
 from selfprop.analysis.observables import order_parameter
-from selfprop.analysis.pipeline import Overrides, check_options, check_radius, locate, resolve_params
+from selfprop.analysis.pipeline import Overrides, check_options, dump_run
 from selfprop.files import writable_file
 from selfprop.scene import available_memory
 
@@ -176,14 +176,9 @@ def write_movie(source: str | Path, output: str | Path, *, fps: int = 15, every:
     if out.suffix.lower() not in FORMATS:
         raise InputError("-o", str(out), "is neither a .gif nor an .mp4 file", "end the name with .gif or .mp4")
     check_movie_options(fps, every, width_px, radius, dt)
-    run = locate(source)
-    if run.dump is None:
-        raise InputError("movie input", str(source), "holds no dump",
-                         "set [output] dump_every in the scene and run it again, or give a dump file")
-    over = Overrides(R=radius, dt=dt)
-    params = resolve_params(run, over)
-    check_radius(run, params, over)
+    run, params = dump_run(source, "movie input", Overrides(R=radius, dt=dt))
     index = run.dump
+    assert index is not None  # dump_run
     n_frames = len(range(len(index))[::every])
     if n_frames == 0:
         raise InputError("movie input", str(source), "has an empty dump", "give a dump with at least one frame")

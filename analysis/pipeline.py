@@ -40,6 +40,7 @@ from selfprop.analysis import observables as ob
 from selfprop.analysis.dump import (
     COMPRESSIONS,
     ENGINES,
+    GSD_MAGIC,
     DumpIndex,
     Frame,
     compression,
@@ -58,7 +59,7 @@ from selfprop.files import check_path, write_frame
 from selfprop.layout import THERMO_TABLES
 from selfprop.scene import check_number
 
-DUMP_PATTERNS = ("*.lammpstrj", "dump.*", "*.dump", *(f"*.lammpstrj.{z}" for z in ("gz", "bz2", "xz")))
+DUMP_PATTERNS = ("*.lammpstrj", "dump.*", "*.dump", *(f"*.lammpstrj.{z}" for z in ("gz", "bz2", "xz")), "*.gsd")
 #: how much of a file is read to tell what it is
 SNIFF_BYTES = 4096
 #: the time series analysed, and the thermo columns (selfprop's names) they come from
@@ -174,7 +175,7 @@ class RunInputs:
 
 # ------------------------------------------------------------------- locating
 def sniff(path: Path) -> str:
-    """What a file holds, from its first bytes: ``empty``, ``dump`` (plain or compressed),
+    """What a file holds, from its first bytes: ``empty``, ``dump`` (plain or compressed, or GSD),
     ``parquet``, ``log`` (a LAMMPS log), ``csv`` (text named .csv), ``compressed`` (not a
     dump), ``binary`` or ``text`` (none of these)."""
     with open(path, "rb") as fh:
@@ -183,6 +184,8 @@ def sniff(path: Path) -> str:
         return "empty"
     if head.startswith(b"PAR1"):
         return "parquet"
+    if head.startswith(GSD_MAGIC):  # a GSD trajectory is read like a dump (analysis/dump.py)
+        return "dump"
     packed = compression(path)
     if packed is not None:
         inner = b""
@@ -236,7 +239,7 @@ def _named(path: Path) -> str:
     name = path.name.removesuffix(path.suffix) if path.suffix in (".gz", ".bz2", ".xz") else path.name
     if name.startswith("log.") or name.endswith(".log"):
         return "log file"
-    if name.startswith("dump.") or name.endswith((".lammpstrj", ".dump")):
+    if name.startswith("dump.") or name.endswith((".lammpstrj", ".dump", ".gsd")):
         return "dump file"
     if name.endswith((".csv", ".parquet")):
         return "thermo table"
@@ -352,6 +355,9 @@ def _locate_dir(d: Path) -> RunInputs:
     # a FIFO or a device of a dump's name is named as such (scan_dump), not passed over
     dumps = sorted({q for pat in DUMP_PATTERNS for q in d.glob(pat)
                     if q.exists() and not q.is_dir() and not q.name.endswith(".tmp")})
+    # the run's own dump before a GSD export of it written beside it
+    if any(q.suffix != ".gsd" for q in dumps):
+        dumps = [q for q in dumps if q.suffix != ".gsd"]
     if len(dumps) > 1:
         names = ", ".join(q.name for q in dumps)
         raise InputError("run directory", str(d), f"holds several dumps ({names})",
@@ -633,10 +639,11 @@ def process_frame(f: Frame, params: RunParams, stats: FrameStats, *, with_corr: 
         stats.radial.append(np.zeros(radial_edges(lx, ly, params.R).size - 1))
         nx, ny = grid_shape(lx, ly, params.R)
         stats.field_sums.append(np.zeros((3, ny, nx)))
-        stats.rows.append({"step": float(f.step), "N": 0.0})
+        stats.rows.append({"step": f.step, "N": 0})
         return
     ke = ob.kinetic_energy(f.velocities, mass)
-    row: dict[str, float] = {"step": float(f.step), "N": float(f.n), "KE": ke}
+    # counts stay integers in frames.csv (step, N, vortices); the observables are floats
+    row: dict[str, float] = {"step": f.step, "N": f.n, "KE": ke}
     if params.Y is not None and elastic:
         m_el = float(np.mean(mass)) if f.mass is not None else params.m
         e_el = ob.elastic_energy(f.positions, radius, params.Y, m_el, box=(f.lx, f.ly), walls=f.walls,
@@ -660,7 +667,7 @@ def process_frame(f: Frame, params: RunParams, stats: FrameStats, *, with_corr: 
     shape = grid_shape(lx, ly, params.R)
     vf = ob.velocity_field(f.positions, f.velocities, (lx, ly), shape)
     stats.field_sums.append(np.stack([vf.count, np.nan_to_num(vf.u) * vf.count, np.nan_to_num(vf.v) * vf.count]))
-    row["n_vortices"] = float(len(find_vortices(vf, periodic=f.periodic)))
+    row["n_vortices"] = len(find_vortices(vf, periodic=f.periodic))
     if with_corr:
         sel = np.arange(f.n)
         if f.n > CORR_MAX_DISKS:
@@ -739,6 +746,18 @@ def check_radius(run: RunInputs, params: RunParams, over: Overrides) -> None:
                          f"give the disks' radius, at most {side / 2:g}")
 
 
+def dump_run(source: str | Path, role: str, over: Overrides) -> tuple[RunInputs, RunParams]:
+    """The run of a command that reads a dump (``movie``, ``export``): its inputs, which
+    must hold a dump, and its parameters, the radius checked against the box."""
+    run = locate(source)
+    if run.dump is None:
+        raise InputError(role, str(source), "holds no dump",
+                         "set [output] dump_every in the scene and run it again, or give a dump file")
+    params = resolve_params(run, over)
+    check_radius(run, params, over)
+    return run, params
+
+
 @dataclass
 class Prepared:
     """What a run's analysis knows before its dump is read: the resolved parameters, the
@@ -813,7 +832,7 @@ def read_frames(run: RunInputs, prep: Prepared, *, engine: str, every: int,
     frame_df = pd.DataFrame(stats.rows)
     if len(frame_df):
         dump_t = prep.time_of(frame_df["step"].to_numpy(float))
-        frame_df.insert(1, "time", dump_t if dump_t is not None else frame_df["step"])
+        frame_df.insert(1, "time", dump_t if dump_t is not None else frame_df["step"].astype(float))
     return stats, frame_df, chosen
 
 

@@ -29,14 +29,15 @@ _EXPORTS = {
     "analyze": "selfprop.api",
     "reproduce": "selfprop.api",
     "explore": "selfprop.api",
+    "export": "selfprop.api",
     "SceneError": "selfprop.errors",
     "RunError": "selfprop.errors",
 }
-__all__ = ["RunError", "RunResult", "Scene", "SceneError", "__version__", "analyze", "explore", "load_scene",
-           "reproduce", "run", "sweep"]
+__all__ = ["RunError", "RunResult", "Scene", "SceneError", "__version__", "analyze", "explore", "export",
+           "load_scene", "reproduce", "run", "sweep"]
 
 if _TYPE_CHECKING:
-    from selfprop.api import RunResult, analyze, explore, reproduce, run, sweep
+    from selfprop.api import RunResult, analyze, explore, export, reproduce, run, sweep
     from selfprop.errors import RunError, SceneError
     from selfprop.scene import Scene, load_scene
 

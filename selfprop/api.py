@@ -194,3 +194,14 @@ def explore(out: str | Path, sections: Sequence[str] | None = None, *, workers: 
     return run_explorations(out, list(SECTIONS if sections is None else sections), workers=workers, force=force,
                             progress=(lambda m: print(f"selfprop: {m}", file=sys.stderr, flush=True)) if progress
                             else None)
+
+
+def export(source: str | Path, output: str | Path, *, every: int = 1, radius: float | None = None,
+           dt: float | None = None, force: bool = False) -> Path:
+    """Write the dump of ``source`` (a run directory, a dump or a GSD file) as ``output``,
+    a ``.gsd`` file (HOOMD-blue's format: OVITO, freud and ``gsd.hoomd.open`` read it) or
+    an ``.extxyz`` file, as ``selfprop export`` does; returns the path written. An
+    existing ``output`` is replaced only with ``force``."""
+    from selfprop.analysis.export import export_trajectory
+
+    return export_trajectory(source, output, every=every, radius=radius, dt=dt, force=force).path

@@ -370,6 +370,7 @@ def _extensions() -> list[Callable[[Any], None]]:
         "selfprop.cli.explore",
         "selfprop.cli.studies",
         "selfprop.cli.movie",
+        "selfprop.cli.export",
     ):
         try:
             module = __import__(mod, fromlist=["register"])
