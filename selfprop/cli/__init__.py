@@ -217,8 +217,9 @@ experiments, analyses of any 2D LAMMPS dump, movies and benchmarks."""
 
 WORKFLOW = """\
 start here:
-  selfprop run examples/gas.toml -o runs/gas              one run of a scene file
-  selfprop sweep examples/hysteresis.toml -o runs/h       gamma up and down, a chain per grid point
+  selfprop examples ex                                    the example scenes and sweeps, written into ex/
+  selfprop run ex/gas.toml -o runs/gas                    one run of a scene file
+  selfprop sweep ex/hysteresis.toml -o runs/h             gamma up and down, a chain per grid point
   selfprop status runs/h                                  which chains are done, running or failed
   selfprop analyze runs/gas -o runs/gas-analysis          observables with error bars, phase, figures
   selfprop movie runs/vortex -o vortex.gif                an animation of a run's dump
@@ -371,6 +372,7 @@ def _extensions() -> list[Callable[[Any], None]]:
         "selfprop.cli.studies",
         "selfprop.cli.movie",
         "selfprop.cli.export",
+        "selfprop.cli.examples",
     ):
         try:
             module = __import__(mod, fromlist=["register"])
