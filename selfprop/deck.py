@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import os
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -76,7 +77,7 @@ def render_deck(
     scene: Scene, params: LammpsParams | None = None, *, template_dirs: list[Path] | None = None,
     restart_file: str | None = None, n_steps: int | None = None, upto: bool = False,
     template: str = TEMPLATE, variables: dict[str, Any] | None = None, final_restart: str | None = None,
-    resume_step: int | None = None, plugin: Path | None = None,
+    resume_step: int | None = None, plugin: str | None = None,
 ) -> str:
     """The LAMMPS input script of a scene, as text. Its variants are template inputs:
 
@@ -87,7 +88,9 @@ def render_deck(
       at that step: append to the log behind a marker line and to the dump, and run only
       what is left (``run N upto``);
     * ``upto``: the one ``run`` line as ``run N upto``;
-    * ``plugin``: load the plugin from that path in the deck itself (``selfprop deck --portable``);
+    * ``plugin``: the plugin's file name, which a portable deck names for an lmp outside
+      this environment (``selfprop deck --portable``): LAMMPS loads it at start-up from a
+      directory of ``LAMMPS_PLUGIN_PATH``, so the deck holds no path;
     * ``variables``: the settings a template variant reads besides the scene (a benchmark
       kernel's drive copies); they may not replace the deck's own names.
 
@@ -110,7 +113,8 @@ def render_deck(
         "yc": 0.5 * (p.ylo + p.yhi),
         "n_steps": n_steps if n_steps is not None else p.n_equil + p.n_measure,
         "upto": upto,
-        "plugin_file": None if plugin is None else str(plugin),
+        "plugin_name": plugin,
+        "lammps_version": lammps_release() if plugin else None,
         "final_restart": final_restart,
         "resume_step": resume_step,
         "resume_mark": RESUME_MARK.format(step=resume_step, restart=restart_file),
@@ -145,20 +149,25 @@ class Deck:
         return self.directory / LOG_NAME
 
 
+def lammps_release() -> str:
+    """The LAMMPS release the plugin is built against, in LAMMPS's words (22Jul2025), from
+    the pinned wheel's version (2025.7.22.4.0: year, month, day, update)."""
+    version = metadata.version("lammps")
+    y, m, d = (int(x) for x in version.split(".")[:3])
+    month = ("Jan Feb Mar Apr May Jun Jul Aug Sep Oct Nov Dec").split()[m - 1]
+    return f"{d}{month}{y} (the lammps wheel {version})"
+
+
 def portable_plugin() -> Path:
-    """The plugin's absolute path, checked for a ``plugin load`` line: a LAMMPS of the same
-    version outside this environment (no ``lammps.plugins`` entry point) loads it from there."""
+    """The compiled plugin, which a portable deck names by its file name only: an lmp of
+    the same LAMMPS version outside this environment (no ``lammps.plugins`` entry point)
+    loads every ``*plugin.so`` of the directories in ``LAMMPS_PLUGIN_PATH`` at start-up,
+    LAMMPS's own convention (a ``plugin load PATH`` line would tie the deck to one disk)."""
     try:
-        path = plugin_path()
+        return plugin_path()
     except FileNotFoundError as exc:
         raise SceneError("--portable", "plugin", str(exc).split(":")[0] + " is missing",
                          "reinstall selfprop (pip install .) so that the plugin is compiled") from None
-    text = str(path)
-    # the path is written between double quotes, which LAMMPS cannot escape
-    if any(c in text for c in '"\n\r'):
-        raise SceneError("--portable", text, "holds a quote or a line break, which a deck cannot quote",
-                         "install selfprop under a plainer path")
-    return path
 
 
 def checked_render(scene: Scene, params: LammpsParams, template_dirs: list[Path] | None, **variant: Any) -> str:
@@ -173,7 +182,7 @@ def checked_render(scene: Scene, params: LammpsParams, template_dirs: list[Path]
 
 def write_deck(
     scene: Scene, directory: str | Path, *, template_dirs: list[Path] | None = None, command: str | None = None,
-    plugin: Path | None = None, ident: str | None = None, restart_in: str | None = None,
+    plugin: str | None = None, ident: str | None = None, restart_in: str | None = None,
     final_restart: str | None = None, extra: dict[str, Any] | None = None, state: State | None = None,
 ) -> Deck:
     """Write DIR/in.lmp, DIR/data.lmp (unless the deck starts from ``restart_in``) and

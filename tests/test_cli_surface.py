@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 from importlib import metadata
@@ -138,26 +139,40 @@ def test_selfprop_lmp_runs_a_deck(scene: Path, tmp_path: Path) -> None:
     assert bad.returncode != 0
 
 
-def test_portable_deck_runs_in_a_plain_lmp(scene: Path, tmp_path: Path) -> None:
+def test_portable_deck_holds_no_path_and_runs_in_a_plain_lmp(scene: Path, tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    """A portable deck names the plugin, holds no absolute path, and runs in an lmp that
+    knows nothing of selfprop once LAMMPS_PLUGIN_PATH names the plugin's folder."""
+    from selfprop.fix_selfprop import plugin_path
+
     plain, env = _plain_lmp(), _plain_lmp_env()
     normal, portable = tmp_path / "normal", tmp_path / "portable"
     assert cli.main(["deck", str(scene), "-o", str(normal)]) == 0
+    capsys.readouterr()
     assert cli.main(["deck", str(scene), "-o", str(portable), "--portable"]) == 0
-    from selfprop.fix_selfprop import plugin_path
-
-    assert f'plugin load     "{plugin_path()}"' in (portable / "in.lmp").read_text()
-    assert "plugin load" not in (normal / "in.lmp").read_text()
-    # without the plugin line a plain lmp does not know the styles: the test can tell the two apart
-    failed = subprocess.run([plain, "-in", "in.lmp", "-log", "none"], cwd=normal, env=env, capture_output=True,
+    hint = capsys.readouterr().out.splitlines()[-1]
+    deck = (portable / "in.lmp").read_text()
+    assert "plugin load" not in deck and "plugin load" not in (normal / "in.lmp").read_text()
+    assert "#     selfpropplugin.so, built for LAMMPS 22Jul2025 (the lammps wheel 2025.7.22.4.0)." in deck
+    assert "export LAMMPS_PLUGIN_PATH=FOLDER-OF-selfpropplugin.so" in deck
+    # no absolute path in any line: the deck runs wherever it is copied
+    assert not [w for line in deck.splitlines() for w in line.split() if w.lstrip("\"'").startswith("/")]
+    assert str(plugin_path().parent) not in deck and str(tmp_path) not in deck
+    assert hint.endswith(f"LAMMPS_PLUGIN_PATH={plugin_path().parent} lmp -in in.lmp")
+    # copied elsewhere, without the plugin's folder a plain lmp does not know the styles
+    moved = tmp_path / "elsewhere" / "run"
+    shutil.copytree(portable, moved)
+    failed = subprocess.run([plain, "-in", "in.lmp", "-log", "none"], cwd=moved, env=env, capture_output=True,
                             text=True)
     assert failed.returncode != 0 and "Unrecognized fix style 'selfprop" in failed.stdout + failed.stderr
-    ok = subprocess.run([plain, "-in", "in.lmp", "-screen", "none"], cwd=portable, env=env, capture_output=True,
-                        text=True)
+    ok = subprocess.run([plain, "-in", "in.lmp", "-screen", "none"], cwd=moved, capture_output=True, text=True,
+                        env={**env, "LAMMPS_PLUGIN_PATH": str(plugin_path().parent)})
     assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert f"Loaded 1 plugins from {plugin_path().parent}" in (moved / "log.lammps").read_text()
     # the same physics as through selfprop: bit-identical thermo output
     ref = tmp_path / "ref"
     assert cli.main(["run", str(scene), "-o", str(ref)]) == 0
-    a, b = parse_log(portable / "log.lammps"), parse_log(ref / "log.lammps")
+    a, b = parse_log(moved / "log.lammps"), parse_log(ref / "log.lammps")
     assert a.equals(b)
 
 

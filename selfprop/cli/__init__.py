@@ -50,6 +50,7 @@ def _cmd_deck(args: argparse.Namespace) -> int:
     # integrator) runs in any LAMMPS with the GRANULAR package: no plugin line to write
     plugin_free = not plugin_styles(scene)
     plugin = portable_plugin() if args.portable and not plugin_free else None
+    plugin_name = None if plugin is None else plugin.name
     out = writable_dir(args.output)
     rd = RunDir(out, scene_identity(scene, templates))
     if rd.check(force=args.force) is not None:
@@ -60,25 +61,30 @@ def _cmd_deck(args: argparse.Namespace) -> int:
         if rd.check(force=args.force) is not None:  # finished there since the first look
             return 0
         rd.clear(inputs=True)
-        deck = write_deck(scene, out, template_dirs=templates, ident=rd.identity, plugin=plugin)
+        deck = write_deck(scene, out, template_dirs=templates, ident=rd.identity, plugin=plugin_name)
     print(f"wrote {deck.input}, {out / 'data.lmp'}, {out / 'scene.json'}  (N = {scene.N}, C = {scene.C:.4f})")
     if callback_driven(scene):
         print(f"its drive is a Python callback: run it with selfprop run {shlex.quote(args.scene)} -o DIR")
         return 0
-    for line in run_hints(out, deck.input.name, portable=plugin is not None or plugin_free):
+    for line in run_hints(out, deck.input.name, portable=plugin.parent if plugin else plugin_free):
         print(line)
     return 0
 
 
-def run_hints(directory: Path, deck_name: str, *, portable: bool = False) -> list[str]:
-    """The exact commands that run a deck by hand, from any working directory."""
+def run_hints(directory: Path, deck_name: str, *, portable: bool | Path = False) -> list[str]:
+    """The exact commands that run a deck by hand, from any working directory; ``portable``:
+    the plugin's folder, which another lmp finds through LAMMPS_PLUGIN_PATH (True: a deck of
+    LAMMPS's own styles, which needs none)."""
     from selfprop.engine import lmp_command
 
     cd = f"cd {shlex.quote(str(directory.resolve()))} && "
     lmp = shlex.join(lmp_command())
     lines = [f"run it: {cd}{lmp} -in {deck_name}",
              f"    or: {cd}selfprop lmp -- -in {deck_name}"]
-    if portable:
+    if isinstance(portable, Path):
+        lines.append(f"    or, with any lmp of the same LAMMPS version: {cd}"
+                     f"LAMMPS_PLUGIN_PATH={shlex.quote(str(portable))} lmp -in {deck_name}")
+    elif portable:
         lines.append(f"    or, with any lmp of the same LAMMPS version: {cd}lmp -in {deck_name}")
     return lines
 
@@ -317,7 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("-o", "--output", required=True, help="output directory")
     d.add_argument("--templates", help="directory of user templates searched before the packaged ones")
     d.add_argument("--portable", action="store_true",
-                   help="load the plugin by its path (plugin load), for an lmp outside this environment")
+                   help="a deck with no absolute path, for an lmp outside this environment: it names the plugin, "
+                        "which that lmp loads from LAMMPS_PLUGIN_PATH (docs/plugin-build.md)")
     d.add_argument("--force", action="store_true", help=FORCE_HELP)
     d.set_defaults(func=_cmd_deck)
 
