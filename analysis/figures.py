@@ -371,3 +371,47 @@ def velocity_field_plot(
         _mark_vortices(ax, vortices)
         _frame_box(ax, lx, ly, title)
     return fig
+
+
+#: the observables of a sweep's figure: (column, axis label)
+SWEEP_OBSERVABLES = (("E", r"$E$"), ("abs_M", r"$|M|$"), ("order", r"order $\Phi$"))
+
+
+def sweep_plot(table: Any, *, xlabel: str = "continuation value", title: str | None = None) -> Figure:
+    """E, |M| and the order parameter of every step of a sweep against its continuation
+    value (the table of selfprop.workflows.sweep.summary_table: ``chain``, ``direction``,
+    ``value``, the observables with ``_err``, ``phase``). One colour per chain (its grid
+    point in the legend), solid up and dashed down, error bars of one standard error;
+    vortex steps filled, the others open. Refined steps join their leg, in order of value."""
+    with matplotlib.rc_context(style(STUDY_SCALE)):
+        fig = Figure(figsize=(2 * COLUMN, 5.6), layout="constrained")
+        axes = fig.subplots(3, 1, sharex=True)
+        chains = list(dict.fromkeys(table["chain"])) if len(table) else []
+        colors = matplotlib.colormaps["tab10"]
+        grid_cols = [c for c in table.columns if str(c).startswith("grid_")]
+        for k, cid in enumerate(chains):
+            rows = table[table["chain"] == cid]
+            color = colors(k % 10)
+            point = ", ".join(f"{c.removeprefix('grid_')} = {rows.iloc[0][c]:g}" if isinstance(rows.iloc[0][c], float)
+                              else f"{c.removeprefix('grid_')} = {rows.iloc[0][c]}" for c in grid_cols)
+            for direction, ls in (("up", "-"), ("down", "--")):
+                leg = rows[rows["direction"] == direction].sort_values("value", ascending=direction == "up")
+                if not len(leg):
+                    continue
+                vortex = (leg["phase"] == "vortex").to_numpy() if "phase" in leg else np.zeros(len(leg), bool)
+                for ax, (col, label) in zip(axes, SWEEP_OBSERVABLES, strict=True):
+                    if col not in leg:
+                        continue
+                    x, y = leg["value"].to_numpy(float), leg[col].to_numpy(float)
+                    err = leg[f"{col}_err"].to_numpy(float) if f"{col}_err" in leg else None
+                    ax.errorbar(x, y, yerr=err, color=color, ls=ls, lw=0.9, capsize=1.5, elinewidth=0.6,
+                                label=f"{point or cid[:8]} ({direction})" if ax is axes[0] else None)
+                    ax.plot(x[~vortex], y[~vortex], "o", ms=3.5, mfc="white", mec=color, ls="none")
+                    ax.plot(x[vortex], y[vortex], "o", ms=3.5, color=color, ls="none")
+                    ax.set_ylabel(label)
+        axes[-1].set_xlabel(xlabel)
+        if chains:
+            axes[0].legend(fontsize=6.5, ncol=2, frameon=False)
+        axes[0].set_title(title or "filled: vortex steps; open: disordered or undetermined; dashed: down leg")
+        grid(axes)
+    return fig

@@ -183,7 +183,9 @@ def fig3_moment(h: pd.DataFrame, root: Path, out: Path, a: float = 5.0, *,
 
 
 def step_dir(root: Path, row: Any) -> Path | None:
-    base = root / "chains" / str(row["chain"])
+    # a chain's folder is its label and its identity (selfprop.workflows.chain.chain_dirname)
+    folders = sorted(root.glob(f"chains/*{row['chain']}"))
+    base = folders[0] if folders else root / "chains" / str(row["chain"])
     if not base.exists():
         return None
     matches = sorted(base.glob(f"{int(row['index']):03d}-*"))

@@ -30,14 +30,15 @@ _EXPORTS = {
     "reproduce": "selfprop.api",
     "explore": "selfprop.api",
     "export": "selfprop.api",
+    "plot": "selfprop.api",
     "SceneError": "selfprop.errors",
     "RunError": "selfprop.errors",
 }
 __all__ = ["RunError", "RunResult", "Scene", "SceneError", "__version__", "analyze", "explore", "export",
-           "load_scene", "reproduce", "run", "sweep"]
+           "load_scene", "plot", "reproduce", "run", "sweep"]
 
 if _TYPE_CHECKING:
-    from selfprop.api import RunResult, analyze, explore, export, reproduce, run, sweep
+    from selfprop.api import RunResult, analyze, explore, export, plot, reproduce, run, sweep
     from selfprop.errors import RunError, SceneError
     from selfprop.scene import Scene, load_scene
 

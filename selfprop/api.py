@@ -16,6 +16,7 @@ from selfprop.errors import SceneError
 
 if TYPE_CHECKING:
     import pandas as pd
+    from matplotlib.figure import Figure
 
     from selfprop.scene import Scene
     from selfprop.workflows.spec import SweepSpec
@@ -205,3 +206,12 @@ def export(source: str | Path, output: str | Path, *, every: int = 1, radius: fl
     from selfprop.analysis.export import export_trajectory
 
     return export_trajectory(source, output, every=every, radius=radius, dt=dt, force=force).path
+
+
+def plot(sweep_dir: str | Path) -> Figure:
+    """E, |M| and the order parameter of a finished sweep's steps against its continuation
+    value, per chain and leg, vortex steps filled, with error bars, as ``selfprop plot``
+    draws it; a matplotlib Figure (no pyplot state: ``fig.savefig(...)``, or show it in a notebook)."""
+    from selfprop.workflows.sweep import plot_sweep
+
+    return plot_sweep(sweep_dir)

@@ -102,7 +102,7 @@ def test_refined_sweep_runs_continues_and_is_reused(tmp_path: Path) -> None:
     assert set(np.round(up_refined["refine_step"], 9)) == {1.0, 0.5}
     leg = done.legs[0]
     deck = (leg.directory / leg.steps[0].dirname / "in.lmp").read_text()
-    start = Path("..") / ".." / chain.identity
+    start = Path("..") / ".." / chain.directory.name
     assert f"read_restart    {start}/" in deck
     fine_up = transition(rows, "up", threshold)
     assert fine_up is not None and lo <= fine_up.bracket[0] < fine_up.bracket[1] <= hi
@@ -117,6 +117,10 @@ def test_refined_sweep_runs_continues_and_is_reused(tmp_path: Path) -> None:
     assert again.results[0].reused == len(res.summaries)
     table = collect(again.results, tmp_path, "r", 0.0).table
     assert len(table) == len(res.summaries) and (table["chain"] == chain.identity).all()
+    # every row's path, a refined step's too (in its leg's readable folder), is its run directory
+    assert all((tmp_path / p / "summary.json").is_file() for p in table["path"])
+    label = chain.directory.name.removesuffix(f"-{chain.identity}")
+    assert leg.directory.name == f"{label}-refined-{leg.steps[0].direction}-{leg.identity}"
     # the step a refined leg starts from runs again: so does the leg (its start state is new)
     assert leg.restart_in is not None
     (leg.restart_in.parent / "run.json").unlink()

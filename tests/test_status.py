@@ -44,12 +44,18 @@ def test_done_failed_and_reused_chains_and_the_path_column(tmp_path: Path,
     s = sweep_from_dict(spec({"drive.a": [1.0, 3000.0]}))
     res = run_sweep(s, tmp_path, workers=1, progress=False)
     assert len(res.failures) == 1
-    good = next(r.identity for r in res.chains if r.failure is None)
-    bad = res.failures[0].identity
+    good_id = next(r.identity for r in res.chains if r.failure is None)
+    bad_id = res.failures[0].identity
+    # readable folders, named by the grid point and the chain's identity
+    seed = BASE["disks"]["seed"]
+    good, bad = f"L6-C0.262-a1-seed{seed}-{good_id}", f"L6-C0.262-a3000-seed{seed}-{bad_id}"
+    assert sorted(p.name for p in (tmp_path / "chains").iterdir()) == sorted([good, bad])
+    assert json.loads((tmp_path / "chains" / good / "chain.json").read_text())["chain"] == good_id
 
-    # every row's path is its step's run directory, relative to the sweep directory
+    # every row's path is its step's run directory, relative to the sweep directory; chain its identity
     table = pd.read_parquet(tmp_path / "sweep.parquet")
     assert list(table["path"]) == [f"chains/{good}/000-up-1", f"chains/{good}/001-up-3", f"chains/{good}/002-down-1"]
+    assert set(table["chain"]) == {good_id}
     for _, row in table.iterrows():
         summary = json.loads((tmp_path / row["path"] / SUMMARY).read_text())
         assert (summary["index"], summary["E"]) == (row["index"], row["E"])
@@ -88,7 +94,7 @@ def test_running_pending_and_incomplete_chains(tmp_path: Path, capsys: pytest.Ca
         rc, lines, _ = status_lines(capsys, tmp_path)
     assert rc == 0
     assert lines[-1] == "total: 3 chains (1 incomplete, 2 pending), 1/9 steps done; the sweep is running"
-    assert lines[0].startswith(f"pending    {a.identity}  drive.a = 1.0: 0/3 steps")
+    assert lines[0].startswith(f"pending    {a.directory.name}  drive.a = 1.0: 0/3 steps")
 
 
 def test_a_directory_that_is_no_sweep_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -113,3 +119,22 @@ def test_the_path_of_a_step_collected_beside_its_chains(tmp_path: Path) -> None:
     assert list(table["path"]) == ["../chains/c0ffee/001-up-3"]
     assert (tmp_path / "runs" / "hysteresis" / table["path"][0]).resolve() == \
         tmp_path / "runs" / "chains" / "c0ffee" / "001-up-3"
+
+
+def test_chain_folders_are_readable_and_never_shared(tmp_path: Path) -> None:
+    from selfprop.workflows.chain import build_chains
+
+    # a = 1 and a = 1.0000001 print alike: the labels collide, the identities keep them apart
+    twins = build_chains(sweep_from_dict(spec({"drive.a": [1.0, 1.0000001]})), tmp_path)
+    names = [c.directory.name for c in twins]
+    assert [n.rsplit("-", 1)[0] for n in names] == ["L6-C0.262-a1-seed3"] * 2
+    assert len(set(names)) == 2 and [n.rsplit("-", 1)[1] for n in names] == [c.identity for c in twins]
+    # the same chain reached from two grids (the reproduction's hysteresis and phase sweeps) has one folder
+    by_a = build_chains(sweep_from_dict(spec({"drive.a": [1.0], "disks.seed": [3]})), tmp_path)
+    by_box = build_chains(sweep_from_dict(spec({"box.L": [6.0], "drive.a": [1.0]})), tmp_path)
+    assert by_a[0].identity == by_box[0].identity == twins[0].identity
+    assert by_a[0].directory == by_box[0].directory == twins[0].directory
+    # other grid axes join the label by the last part of their key
+    other = build_chains(sweep_from_dict(spec({"contact.Y": [3.0e4]})), tmp_path)
+    assert other[0].directory.name == f"L6-C0.262-a1-seed3-Y30000-{other[0].identity}"
+    assert not (tmp_path / "chains").exists()  # building names folders, it makes none

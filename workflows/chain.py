@@ -60,6 +60,37 @@ def step_dirname(index: int, direction: str, value: float) -> str:
     return f"{index:03d}-{direction}-{value:g}"
 
 
+#: the study's parameters that name every chain's folder, taken from its first scene
+_LABEL_KEYS = ("box.L", "disks.C", "drive.a", "disks.seed")
+_LABEL_CHARS = re.compile(r"[^A-Za-z0-9.+_]+")
+
+
+def _label_value(v: Any) -> str:
+    text = f"{v:g}" if isinstance(v, float) else str(v)
+    return _LABEL_CHARS.sub("_", text)
+
+
+def chain_label(scene: Scene, point: dict[str, Any]) -> str:
+    """A readable name for a chain, from its first scene and grid point: L, C, a and the
+    seed (``L15-C0.45-a1-seed1``, ``L30x15-...`` for a rectangle), then every other grid
+    axis by the last part of its key (``Y30000``, ``noise0.01``). Readable, not unique:
+    :func:`chain_dirname` appends the identity."""
+    lx, ly = scene.box.lx, scene.box.ly
+    parts = [f"L{_label_value(lx)}" if lx == ly else f"L{_label_value(lx)}x{_label_value(ly)}",
+             f"C{scene.C:.3g}", f"a{_label_value(scene.drive.a)}", f"seed{scene.disks.seed}"]
+    parts += [f"{k.split('.')[-1]}{_label_value(v)}" for k, v in point.items() if k not in _LABEL_KEYS]
+    return "-".join(parts)
+
+
+def chain_dirname(label: str, identity_: str) -> str:
+    """A chain's folder: its label, then its identity (chain.json and the sweep table's
+    ``chain`` column hold it too). Two chains share a folder only if they share the
+    identity, that is, only if they are the same chain, however their labels collide;
+    the name depends on nothing but the chain, so a rerun, or another sweep that holds
+    the same chain, finds the same folder."""
+    return f"{label}-{identity_}"
+
+
 def step_cost(scene: Scene) -> float:
     """The relative cost of a step (disks x simulated time), for ordering the chains and
     for the ETA: the time step hardly changes along a sweep's axes."""
@@ -136,7 +167,8 @@ def build_chains(spec: SweepSpec, root: Path, np_ranks: int = 1) -> list[Chain]:
         preflight(steps[0].scene)
         for st in steps:
             check_scene(st.scene, np_ranks, "run this sweep with --np 1, or pick another drive.driver")
-        chains[cid] = Chain(cid, point, steps, root / "chains" / cid, np_ranks, spec.key,
+        folder = chain_dirname(chain_label(scenes[0], point), cid)
+        chains[cid] = Chain(cid, point, steps, root / "chains" / folder, np_ranks, spec.key,
                             refine=tuple(spec.refine), settle=spec.settle)
     return list(chains.values())
 
@@ -198,7 +230,8 @@ def run_chain(chain: Chain, force: bool = False, on_step: OnStep | None = None) 
         res = _run_chain_locked(chain, force, t0, on_step)
         res.directory = str(chain.directory)
         write_json(chain.directory / CHAIN_RECORD, {
-            "chain": chain.identity, "point": chain.point, "steps": [s.dirname for s in chain.steps],
+            "chain": chain.identity, "folder": chain.directory.name, "point": chain.point,
+            "steps": [s.dirname for s in chain.steps],
             "done": len(res.summaries), "reused": res.reused, "failure": res.failure,
             "failed_dir": res.failed_dir, "skipped": [chain.steps[i].dirname for i in res.skipped]})
         return res

@@ -209,5 +209,5 @@ def write_plan(chains: list[Chain]) -> None:
         roots.setdefault(c.directory.parent.parent, []).append(c)
     for root, cs in roots.items():
         root.mkdir(parents=True, exist_ok=True)
-        write_json(root / PLAN, {"chains": [{"chain": c.identity, "point": c.point,
+        write_json(root / PLAN, {"chains": [{"chain": c.identity, "folder": c.directory.name, "point": c.point,
                                              "steps": [s.dirname for s in c.steps]} for c in cs]})

@@ -9,8 +9,9 @@ leg is an ordinary chain of run directories (RunDir, reused on a rerun): it star
 the restart file of the nearest finished state on its leg, the step at the low end of
 the bracket for an up leg (the high end for a down leg), and each of its steps continues
 from the one before, as a finer grid would from there on. Its steps are
-``chains/<hash>/NNN-<direction>-<gamma>`` directories beside the coarse chains; the hash
-names the step it starts from and its values. When that starting step was run again in
+``chains/<label>-refined-<direction>-<hash>/NNN-<direction>-<gamma>`` directories beside
+the coarse chains (the label is its chain's, workflows/chain.py); the hash names the step it
+starts from and its values. When that starting step was run again in
 this call, the refined leg runs again too (its start state is new).
 
 Refinement stops where the grid no longer adds to the error the seeds already have
@@ -42,7 +43,7 @@ import pandas as pd
 from selfprop.analysis.phase import VORTEX_THRESHOLD, Transition, transition
 from selfprop.provenance import identity
 from selfprop.scene import scene_from_dict, set_dotted
-from selfprop.workflows.chain import RESTART_NAME, Chain, ChainResult, Step
+from selfprop.workflows.chain import RESTART_NAME, Chain, ChainResult, Step, chain_dirname, chain_label
 from selfprop.workflows.executor import execute_chains
 
 #: values closer than this are one value (the grids are multiples of 2^-k)
@@ -166,7 +167,8 @@ def refined_legs(chain: Chain, found: dict[str, Transition], known: dict[tuple[s
             set_dotted(sd, chain.key, v)
             sd["name"] = f"{chain.steps[0].scene.name}-refined-{d}-{v:g}"
             steps.append(Step(i, d, v, scene_from_dict(sd), f"{rid}-{i:03d}"))
-        legs.append(Chain(rid, chain.point, steps, chain.directory.parent / rid, chain.np_ranks, chain.key,
+        folder = chain_dirname(f"{chain_label(chain.steps[0].scene, chain.point)}-refined-{direction}", rid)
+        legs.append(Chain(rid, chain.point, steps, chain.directory.parent / folder, chain.np_ranks, chain.key,
                           restart_in=start.restart, stale=start.fresh))
     return legs
 
@@ -225,7 +227,8 @@ def run_refined(chains: list[Chain], *, force: bool = False, workers: int | None
             c = parent[leg.identity]
             owner = merged[c.identity]
             step = c.refine[level]
-            owner.summaries += [{**s, "refine_step": step, "refine_chain": leg.identity} for s in res.summaries]
+            owner.summaries += [{**s, "refine_step": step, "refine_chain": leg.identity,
+                                 "refine_folder": leg.directory.name} for s in res.summaries]
             owner.reused += res.reused
             owner.wall_time_s += res.wall_time_s
             if res.failure is not None and owner.failure is None:

@@ -39,10 +39,12 @@ class ChainStatus:
     planned: bool = True
     #: steps whose summary.json is there but is no JSON object (cut short, overwritten): not done
     corrupt: list[str] = field(default_factory=list)
+    #: the chain's folder under chains/ (its label and its identity, workflows/chain.py)
+    folder: str = ""
 
     def line(self) -> str:
         point = ", ".join(f"{k} = {v}" for k, v in self.point.items()) or "-"
-        text = f"{self.state:<10} {self.chain}  {point}: {self.done}/{self.steps} steps"
+        text = f"{self.state:<10} {self.folder or self.chain}  {point}: {self.done}/{self.steps} steps"
         if self.reused:
             text += f" ({self.reused} reused)"
         if self.failure:
@@ -93,17 +95,19 @@ def sweep_status(root: str | Path) -> SweepStatus:
     if not d.is_dir() or (plan is None and not chains_dir.is_dir() and not (d / "sweep.json").exists()):
         raise SceneError("SWEEP_DIR", str(d), "holds no sweep (no sweep-plan.json, sweep.json or chains/)",
                          "give the -o directory of a selfprop sweep")
-    planned: dict[str, dict[str, Any]] = {}
+    planned: dict[str, dict[str, Any]] = {}  # by folder
     listed = (plan or {}).get("chains")
     # a plan of another shape (edited, written by something else) lists nothing
     for c in listed if isinstance(listed, list) else []:
         if isinstance(c, dict) and isinstance(c.get("chain"), str):
-            planned[c["chain"]] = c
+            # a plan from before readable folders names the folder by the identity alone
+            folder = c.get("folder")
+            planned[folder if isinstance(folder, str) else c["chain"]] = c
     found = sorted(p.name for p in chains_dir.iterdir() if p.is_dir()) if chains_dir.is_dir() else []
     out = SweepStatus(d, running=lock_held(d))
-    for cid in [*planned, *(f for f in found if f not in planned)]:
-        status = chain_status(chains_dir / cid, planned.get(cid))
-        status.planned = plan is None or cid in planned
+    for folder in [*planned, *(f for f in found if f not in planned)]:
+        status = chain_status(chains_dir / folder, planned.get(folder))
+        status.planned = plan is None or folder in planned
         out.chains.append(status)
     return out
 
@@ -124,8 +128,10 @@ def chain_status(directory: Path, planned: dict[str, Any] | None) -> ChainStatus
     corrupt = [s for s in owed if not summaries[s] and (directory / s / SUMMARY).exists()]
     done = sum(summaries.values())
     failed = [s for s in owed if (directory / s / FAILED).is_file() and not summaries[s]]
-    status = ChainStatus(directory.name, point if isinstance(point, dict) else {}, "pending", len(owed), done,
-                         corrupt=corrupt)
+    # the identity is the record's (the plan's, chain.json's); a folder of neither is named alone
+    cid = (planned or record or {}).get("chain")
+    status = ChainStatus(cid if isinstance(cid, str) else directory.name, point if isinstance(point, dict) else {},
+                         "pending", len(owed), done, corrupt=corrupt, folder=directory.name)
     if lock_held(directory):
         status.state = "running"
     elif failed:

@@ -227,6 +227,7 @@ start here:
   selfprop run ex/gas.toml -o runs/gas                    one run of a scene file
   selfprop sweep ex/hysteresis.toml -o runs/h             gamma up and down, a chain per grid point
   selfprop status runs/h                                  which chains are done, running or failed
+  selfprop plot runs/h -o h.png                           E, |M| and order against gamma, per chain and leg
   selfprop analyze runs/gas -o runs/gas-analysis          observables with error bars, phase, figures
   selfprop movie runs/vortex -o vortex.gif                an animation of a run's dump
   selfprop reproduce --quick -o reproduction              the study's experiments, figures and report
@@ -380,6 +381,7 @@ def _extensions() -> list[Callable[[Any], None]]:
         "selfprop.cli.movie",
         "selfprop.cli.export",
         "selfprop.cli.examples",
+        "selfprop.cli.plot",
     ):
         try:
             module = __import__(mod, fromlist=["register"])
