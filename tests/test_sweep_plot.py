@@ -11,20 +11,13 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 from PIL import Image
+from test_status import BASE  # the tiny sweep scene of the status tests
 
 import selfprop
 from selfprop import cli
 from selfprop.errors import SceneError
 from selfprop.workflows.spec import sweep_from_dict
 from selfprop.workflows.sweep import run_sweep, summary_table
-
-BASE = {
-    "box": {"L": 6.0},
-    "disks": {"N": 12, "seed": 3},
-    "contact": {"Y": 2.0e4, "gamma": 1.0},
-    "drive": {"a": 1.0},
-    "run": {"t_equil": 0.2, "t_measure": 0.3, "dt": "tc/25", "thermo_every": 50},
-}
 
 
 @pytest.fixture(scope="module")
