@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from selfprop.errors import SceneError
 from selfprop.files import write_text
+from selfprop.layout import DUMP_NAME
 from selfprop.mapping import LammpsParams
 from selfprop.packing import check_overlaps, square_positions, triangular_positions
 from selfprop.scene import Scene, plain_text
@@ -254,11 +255,51 @@ def initial_velocities(scene: Scene, n: int, rng: np.random.Generator, positions
     return v0 * np.column_stack([np.cos(phi), np.sin(phi)])
 
 
+def last_dump_frame(path: Path) -> tuple[int, State]:
+    """The step and the state (positions, velocities, by atom id) of the last frame of a
+    selfprop run's dump, read from the end of the file: a run's final state."""
+    with open(path, "rb") as fh:
+        fh.seek(0, 2)
+        end = fh.tell()
+        size, tail = 1 << 16, b""
+        while True:
+            start = max(0, end - size)
+            fh.seek(start)
+            tail = fh.read(end - start)
+            at = tail.rfind(b"ITEM: TIMESTEP")
+            if at >= 0 or start == 0:
+                break
+            size *= 4
+    if at < 0:
+        raise SceneError("disks.from_run", str(path.parent), f"has a dump without frames ({path.name})",
+                         "give a finished run whose dump holds its final frame")
+    lines = tail[at:].decode("ascii", errors="replace").splitlines()
+    try:
+        step, n = int(lines[1]), int(lines[3])
+        columns = lines[8].split()[2:]
+        rows = np.array([ln.split() for ln in lines[9 : 9 + n]], dtype=float).reshape(n, len(columns))
+    except (IndexError, ValueError):
+        raise SceneError("disks.from_run", str(path.parent), f"has a last frame in {path.name} that is cut off or "
+                         "damaged", "give a run that finished (its last frame complete)") from None
+    col = {c: k for k, c in enumerate(columns)}
+    order = np.argsort(rows[:, col["id"]], kind="stable")
+    rows = rows[order]
+    return step, State(rows[:, [col["x"], col["y"]]].copy(), rows[:, [col["vx"], col["vy"]]].copy())
+
+
 def make_state(scene: Scene) -> State:
     """Positions and velocities of the scene's initial state (validated, seeded)."""
     pos_rng, vel_rng = _streams(scene.disks.seed)
     n, lx, ly, R = scene.N, scene.box.lx, scene.box.ly, scene.disks.R
     init = scene.init
+    if init == "from_run":
+        assert scene.disks.from_run is not None  # scene.validate
+        _, state = last_dump_frame(Path(scene.disks.from_run) / DUMP_NAME)
+        if len(state.positions) != n:
+            raise SceneError("disks.from_run", scene.disks.from_run, f"ends with {len(state.positions)} disks in its "
+                             f"dump where its scene has {n}", "give a run whose dump holds every disk")
+        # no overlap check: a running granular system holds contacts (small overlaps) at every step
+        return state
     if init == "explicit":
         pos = np.asarray(scene.disks.positions, dtype=float).reshape(-1, 2)
         check_overlaps(pos, R, lx, ly, periodic=scene.box.periodic)

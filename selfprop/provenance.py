@@ -31,7 +31,7 @@ from typing import Any
 import selfprop.templates
 from selfprop import fix_selfprop
 from selfprop.layout import SCENE_JSON
-from selfprop.scene import Scene
+from selfprop.scene import Scene, from_run_source
 from selfprop.version import __version__
 
 #: the modules whose import closure is a run's code identity: the deck (scene, mapping,
@@ -139,8 +139,14 @@ def template_contents(template_dirs: list[Path] | None) -> dict[str, str]:
 
 
 def physics_of(scene: Scene) -> dict[str, Any]:
-    """The validated scene, defaults filled in, without its name (a label, not physics)."""
-    return {k: v for k, v in scene.to_dict().items() if k != "name"}
+    """The validated scene, defaults filled in, without its name (a label, not physics).
+    A scene that starts from another run's final state holds that run's identity in
+    place of its path: the same state from a moved or copied run is the same run."""
+    out = {k: v for k, v in scene.to_dict().items() if k != "name"}
+    if scene.disks.from_run is not None:
+        source = from_run_source(scene.disks.from_run)
+        out["disks"] = {**out["disks"], "from_run": {"identity": source["identity"]}}
+    return out
 
 
 def _canonical(x: Any) -> Any:

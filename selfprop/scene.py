@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import math
 import os
 import re
@@ -83,7 +84,7 @@ WALLS = ("dissipative", "elastic", "periodic")
 #: the LAMMPS fix that applies the walls' laws: the plugin's one pass for both axes, or
 #: LAMMPS's own fix wall/gran hooke (one per axis), kept as the reference it is tested against
 WALL_FIXES = ("selfprop/walls", "wall/gran")
-INITS = ("auto", "rsa", "square", "triangular", "explicit")
+INITS = ("auto", "rsa", "square", "triangular", "explicit", "from_run")
 INIT_VELOCITIES = ("random", "rest", "uniform", "two_vortices")
 DRIVERS = ("selfprop", "propel_self", "addforce", "python_callback")
 INTEGRATORS = ("verlet", "gear3")
@@ -134,6 +135,10 @@ class Disks:
     init_speed: float = 1.0
     positions: tuple[tuple[float, float], ...] | None = None
     velocities: tuple[tuple[float, float], ...] | None = None
+    #: with init = "from_run": the directory of a finished selfprop run whose final state
+    #: (the last frame of its dump) this scene starts from; its identity, not this path,
+    #: is part of the new run's (selfprop.provenance.physics_of)
+    from_run: str | None = None
 
 
 @dataclass(frozen=True)
@@ -283,6 +288,11 @@ def load_scene(path: str | Path) -> Scene:
     except tomllib.TOMLDecodeError as exc:
         raise SceneError("scene file", str(p), f"is not valid TOML ({exc})", "fix the syntax at that line") from None
     data.setdefault("name", name_from_file(p))
+    disks = data.get("disks")
+    if isinstance(disks, dict) and isinstance(disks.get("from_run"), str) and "\0" not in disks["from_run"]:
+        # like a sweep's base scene: a run named relative to the file that names it
+        disks["from_run"] = str(p.parent / disks["from_run"]) if not Path(disks["from_run"]).is_absolute() \
+            else disks["from_run"]
     return scene_from_dict(data)
 
 
@@ -322,9 +332,93 @@ def scene_from_dict(data: dict[str, Any]) -> Scene:
     d = parts["disks"]
     if d.N is None and isinstance(d.positions, tuple):
         parts["disks"] = dataclasses.replace(d, N=len(d.positions))  # explicit positions count the disks
+    if isinstance(d.from_run, str):
+        # one path for the run wherever the scene is read from: it is the provenance, not the identity
+        resolved = str(Path(check_path_text("disks.from_run", d.from_run)).resolve())
+        source = from_run_source(resolved)
+        parts["disks"] = d = dataclasses.replace(
+            parts["disks"], from_run=resolved,
+            N=d.N if d.N is not None or d.C is not None else source.get("derived", {}).get("N"))
     scene = Scene(name=name, **parts)
     validate(scene)
     return scene
+
+
+# ------------------------------------------------------------------ from_run
+#: the files that make a directory a finished selfprop run whose final state can be read
+FROM_RUN_FILES = ("scene.json", "run.json", "dump.lammpstrj")
+
+
+def check_path_text(key: str, value: str) -> str:
+    if not value or any(ord(c) < 32 for c in value):
+        raise SceneError(key, value, "holds no path, or a control character", "give the run's directory")
+    return value
+
+
+def from_run_source(directory: str) -> dict[str, Any]:
+    """The scene.json of the finished selfprop run a scene starts from, or the SceneError
+    that says why the directory is not one."""
+    d = Path(directory)
+    fix = "give the directory of a finished selfprop run with a dump ([output] dump_every > 0)"
+    if not d.is_dir():
+        raise SceneError("disks.from_run", directory, "is not a directory", fix)
+    missing = [f for f in FROM_RUN_FILES if not (d / f).is_file()]
+    if missing:
+        what = "not a finished selfprop run" if "dump.lammpstrj" not in missing or len(missing) > 1 else \
+            "a finished run without a dump, so its final state was not written"
+        raise SceneError("disks.from_run", directory, f"is {what} (no {', '.join(missing)})", fix)
+    try:
+        record = json.loads((d / "scene.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise SceneError("disks.from_run", directory, f"has a scene.json that cannot be read ({exc})", fix) from None
+    if not isinstance(record, dict) or not isinstance(record.get("scene"), dict) or \
+            not isinstance(record.get("identity"), str):
+        raise SceneError("disks.from_run", directory, "has a scene.json that is not selfprop's", fix)
+    return record
+
+
+def _check_from_run(scene: Scene) -> None:
+    """init = "from_run": a finished run in a box of the same size, walls and disk radius,
+    with the same number of disks, and nothing else that would set the initial state."""
+    d, b = scene.disks, scene.box
+    if d.init != "from_run":
+        if d.from_run is not None:
+            raise SceneError("disks.from_run", d.from_run, f"is ignored with init = {d.init!r}",
+                             'set init = "from_run", or drop from_run')
+        return
+    if d.from_run is None:
+        raise SceneError("disks.init", "from_run", "needs from_run", 'give [disks] from_run = "DIR" (a finished run)')
+    for key, value in (("positions", d.positions), ("velocities", d.velocities)):
+        if value is not None:
+            raise SceneError(f"disks.{key}", f"<{_len(value)} entries>", "is ignored: the state comes from the run",
+                             f"drop {key}, or use init = \"explicit\"")
+    if d.init_velocity != Disks.init_velocity:
+        raise SceneError("disks.init_velocity", d.init_velocity, "is ignored: the velocities come from the run",
+                         "drop init_velocity")
+    src = from_run_source(d.from_run)
+    other = src["scene"]
+    ob, od = other.get("box", {}), other.get("disks", {})
+    derived = src.get("derived", {})
+    olx = derived.get("xhi", 0.0) - derived.get("xlo", 0.0)
+    oly = derived.get("yhi", 0.0) - derived.get("ylo", 0.0)
+    if (olx, oly) != (b.lx, b.ly):
+        raise SceneError("box.L" if b.L is not None else "box.Lx", b.lx if b.L is None else b.L,
+                         f"differs from the box of {d.from_run} ({olx:g} x {oly:g}), whose final state this scene "
+                         "starts from", f"give the same box as that run (L = {olx:g})" if olx == oly else
+                         f"give Lx = {olx:g}, Ly = {oly:g}")
+    if ob.get("walls", Box.walls) != b.walls:
+        raise SceneError("box.walls", b.walls, f"differs from the walls of {d.from_run} ({ob.get('walls')!r})",
+                         f"give walls = {ob.get('walls')!r}")
+    if od.get("R", Disks.R) != d.R:
+        raise SceneError("disks.R", d.R, f"differs from the radius of the disks of {d.from_run} ({od.get('R')})",
+                         f"give R = {od.get('R')}")
+    fields_ = other.get("output", {}).get("dump_fields", list(Output.dump_fields))
+    if not {"id", "x", "y", "vx", "vy"} <= set(fields_):
+        raise SceneError("disks.from_run", d.from_run, f"dumps {' '.join(fields_)}, not the id x y vx vy a state needs",
+                         "give a run whose [output] dump_fields hold id, x, y, vx and vy")
+    if scene.N != derived.get("N"):
+        raise SceneError("disks.N", scene.N, f"differs from the {derived.get('N')} disks of {d.from_run}",
+                         "drop N and C (they come from the run), or give its N")
 
 
 # ------------------------------------------------------------------ validation
@@ -491,6 +585,7 @@ def _check_reach(scene: Scene) -> None:
         "square": (SQUARE_MAX_C, "a square lattice of disks cannot exceed pi/4 = 0.785", 'use init = "triangular"'),
         "triangular": (TRIANGULAR_MAX_C, "a triangular lattice cannot exceed 0.907", "lower C"),
         "explicit": (TRIANGULAR_MAX_C, "no packing of disks exceeds 0.907", "lower C"),
+        "from_run": (TRIANGULAR_MAX_C, "no packing of disks exceeds 0.907", "lower C"),
     }
     cmax, why, fix = limits[init]
     if C > cmax:
@@ -743,6 +838,7 @@ def _validate_disks(scene: Scene) -> None:
                              f"must hold one [vx, vy] pair per position ({len(d.positions)})",
                              "give as many velocities as positions")
 
+    _check_from_run(scene)
     if d.N is None and d.C is None:
         raise SceneError("disks.N", None, "is missing, and so is C", "give N (number of disks) or C (packing fraction)")
     if d.N is not None:
