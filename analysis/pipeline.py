@@ -24,6 +24,7 @@ gets no phase (``undetermined``).
 from __future__ import annotations
 
 import json
+import logging
 import math
 import re
 import warnings
@@ -59,6 +60,7 @@ from selfprop.files import check_path, write_frame
 from selfprop.layout import THERMO_TABLES
 from selfprop.scene import check_number
 
+log = logging.getLogger(__name__)
 DUMP_PATTERNS = ("*.lammpstrj", "dump.*", "*.dump", *(f"*.lammpstrj.{z}" for z in ("gz", "bz2", "xz")), "*.gsd")
 #: how much of a file is read to tell what it is
 SNIFF_BYTES = 4096
@@ -297,6 +299,14 @@ def classify(path: Path) -> str:
 
 def locate(arg: str | Path) -> RunInputs:
     """Find what one command-line input holds; raise InputError if it holds nothing usable."""
+    run = _locate(arg)
+    log.debug("%s: thermo %s, dump %s (%s), log %s, scene %s", run.name, run.thermo,
+              run.dump.path if run.dump else None, f"{len(run.dump)} frames, {run.dump.format}" if run.dump else "-",
+              run.log, run.scene_json)
+    return run
+
+
+def _locate(arg: str | Path) -> RunInputs:
     p = check_path("input", arg)
     check_regular_file(p, "input", "give a run directory, a LAMMPS log, a thermo table (.parquet/.csv) or a dump file",
                        directory_ok=True, error=InputError)

@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import atexit
 import ctypes
+import logging
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -48,6 +50,9 @@ NO_TALLY_COLUMNS = {"f_power": "P_in_avg"}
 CALLBACK_MARK = "# selfprop: a Python callback attaches here"
 
 
+_log = logging.getLogger(__name__)
+
+
 def _venv_bin(name: str) -> str:
     """A console script of the environment selfprop runs in (lmp, mpirun)."""
     cand = Path(sys.executable).parent / name
@@ -83,6 +88,7 @@ def run_lmp(directory: Path, deck: str = "in.lmp", *, np_ranks: int = 1, log: st
     """
     log_file = directory / (log or LOG_NAME)
     cmd = [*lmp_command(np_ranks), "-in", deck, "-log", log or "none", "-screen", "none"]
+    _log.debug("in %s: %s", directory, shlex.join(cmd))
     try:
         proc = subprocess.run(cmd, cwd=directory, env=run_env(), capture_output=True, text=True,
                               timeout=timeout, pass_fds=pass_fds)

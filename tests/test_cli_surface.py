@@ -22,7 +22,7 @@ BIN = Path(sys.executable).parent
 SELFPROP = str(BIN / "selfprop")
 
 COMMANDS = ["deck", "run", "info", "lmp", "sweep", "status", "reproduce", "analyze", "accuracy", "bench", "movie",
-            "explore"]
+            "explore", "export", "examples", "plot"]
 
 
 
@@ -57,7 +57,7 @@ def test_top_level_help_is_for_users(capsys: pytest.CaptureFixture[str]) -> None
         cli.main(["--help"])
     out = capsys.readouterr().out
     assert "calls the library" not in out  # not the module docstring
-    assert "selfprop run examples/gas.toml -o runs/gas" in out
+    assert "selfprop examples ex" in out and "selfprop run ex/gas.toml -o runs/gas" in out
     for command in COMMANDS:
         assert command in out
 
@@ -93,19 +93,64 @@ def test_run_progress_line_and_log_lines(scene: Path, tmp_path: Path, capsys: py
     """The progress line by default, the log lines with -v, no progress with -q."""
     try:
         assert cli.main(["-q", "run", str(scene), "-o", str(tmp_path / "quiet")]) == 0
-        # no progress line; what stderr holds is the verdict on this short window
-        quiet = capsys.readouterr().err
-        assert "selfprop: run " not in quiet
-        assert all(line.startswith("selfprop: warning: ") for line in quiet.splitlines()), quiet
+        # errors only: no progress line, and not the warnings about this short window either
+        assert capsys.readouterr().err == ""
         assert cli.main(["run", str(scene), "-o", str(tmp_path / "default")]) == 0
         err = capsys.readouterr().err.splitlines()
         assert [ln for ln in err if ln.startswith("selfprop: run ")][-1].startswith(
             "selfprop: run 'short': 427/427 steps (100%)"), err
+        # the verdict's warnings, through logging, one line each
+        assert "selfprop: warning: the measured window is not a steady state (summary.json: steady = false):" in err
         assert cli.main(["-v", "run", str(scene), "-o", str(tmp_path / "loud")]) == 0
         err = capsys.readouterr().err
         assert err.startswith("selfprop: run 'short' in ") and "N = 51, 427 steps" in err, err
+        assert "selfprop: [selfprop." not in err  # debugging detail is -vv's
+        assert cli.main(["-vv", "run", str(scene), "-o", str(tmp_path / "louder")]) == 0
+        err = capsys.readouterr().err
+        assert "selfprop: [selfprop.engine] in " in err and " -in in.lmp -log log.lammps" in err, err
     finally:
         cli.configure_logging(0)
+
+
+def test_analyze_warnings_and_progress_go_through_logging(scene: Path, tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "run"
+    assert cli.main(["-q", "run", str(scene), "-o", str(run)]) == 0
+    capsys.readouterr()
+    try:
+        assert cli.main(["-q", "analyze", str(run), "-o", str(tmp_path / "a0"), "--no-figures"]) == 0
+        assert capsys.readouterr().err == ""
+        assert cli.main(["analyze", str(run), "-o", str(tmp_path / "a1"), "--no-figures"]) == 0
+        err = capsys.readouterr().err.splitlines()
+        assert err and all(line.startswith("selfprop: warning: run: ") for line in err), err
+        assert cli.main(["-v", "analyze", str(run), "-o", str(tmp_path / "a2"), "--no-figures"]) == 0
+        assert "selfprop: run: 0 frames read" not in (err := capsys.readouterr().err) and "[selfprop." not in err
+        assert cli.main(["-vv", "analyze", str(run), "-o", str(tmp_path / "a3"), "--no-figures"]) == 0
+        assert f"selfprop: [selfprop.analysis.pipeline] run: thermo {run}/thermo.parquet" in capsys.readouterr().err
+    finally:
+        cli.configure_logging(0)
+
+
+def test_no_module_prints_a_warning_itself() -> None:
+    """Every warning goes through logging (loggers selfprop.*), so -q silences it."""
+    root = Path(__file__).resolve().parents[1]
+    sources = [p for d in ("selfprop", "analysis", "workflows") for p in (root / d).rglob("*.py")]
+    offenders = [f"{p.relative_to(root)}:{i}" for p in sources for i, line in enumerate(p.read_text().splitlines(), 1)
+                 if "print(" in line and ("warning" in line or "file=sys.stderr" in line)]
+    # the exceptions: main's last line of a failed command (error or failure), printed as the command ends,
+    # and the API's explore progress display (like the progress bars: off with progress=False, as -q passes it)
+    assert all(o.startswith(("selfprop/cli/__init__.py", "selfprop/api.py")) for o in offenders), offenders
+    assert len([o for o in offenders if o.startswith("selfprop/api.py")]) == 1
+
+
+def test_the_api_surface() -> None:
+    import inspect
+
+    assert dir(selfprop) == sorted(selfprop.__all__)
+    assert not {"Any", "TYPE_CHECKING", "annotations"} & set(dir(selfprop))
+    assert list(inspect.signature(selfprop.run).parameters)[:2] == ["scene", "directory"]
+    assert list(inspect.signature(selfprop.export).parameters)[:2] == ["source", "output"]
+    assert list(inspect.signature(selfprop.plot).parameters) == ["sweep_dir"]
 
 
 def _printed_commands(out: str) -> list[str]:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import re
 import shutil
@@ -40,6 +41,7 @@ from selfprop.workflows.runs import finished_summary, run_in
 from selfprop.workflows.spec import SweepSpec
 
 RESTART_NAME = FINAL_RESTART
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -254,12 +256,14 @@ def _run_chain_locked(chain: Chain, force: bool, t0: float, on_step: OnStep | No
         # once a step is run again, the later ones continue from a new restart file
         done = None if rerun else finished_summary(step_rundir(step, d), step.scene)
         if done is not None:
+            log.debug("chain %s: step %s finished already, reused", chain.directory.name, step.dirname)
             out.append(done)
             reused += 1
             if on_step:
                 on_step(chain.identity, step.index, True)
         else:
             rerun = True
+            log.debug("chain %s: step %s runs, from %s", chain.directory.name, step.dirname, prev or "its data file")
             try:
                 out.append(run_step(step, d, prev, np_ranks=chain.np_ranks))
             except (RunError, OSError) as exc:

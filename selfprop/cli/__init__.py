@@ -152,10 +152,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print(f"{k:>18} = {v:.6g}" if isinstance(v, float) else f"{k:>18} = {v}")
     print(f"outputs in {out}: log.lammps thermo.parquet thermo.csv summary.json")
     if not summary.get("steady", True):
-        print("selfprop: warning: the measured window is not a steady state (summary.json: steady = false):",
-              file=sys.stderr)
+        log.warning("the measured window is not a steady state (summary.json: steady = false):")
     for w in summary.get("warnings", []):
-        print(f"selfprop: warning: {w}", file=sys.stderr)
+        log.warning("%s", w)
     return 0
 
 
@@ -182,10 +181,10 @@ def _run_seeds(args: argparse.Namespace) -> int:
     agg = result["aggregate"]
     if not agg["steady"]:
         seeds = [result["seeds"][i] for i in agg["not_steady"]]
-        print(f"selfprop: warning: {agg['n_not_steady']} of {agg['n_runs']} measured windows are not a steady "
-              f"state (seeds {', '.join(map(str, seeds))}); the means include them", file=sys.stderr)
+        log.warning("%d of %d measured windows are not a steady state (seeds %s); the means include them",
+                    agg["n_not_steady"], agg["n_runs"], ", ".join(map(str, seeds)))
     for w in agg["warnings"]:
-        print(f"selfprop: warning: {w['text']} ({w['runs']} of {agg['n_runs']} runs)", file=sys.stderr)
+        log.warning("%s (%d of %d runs)", w["text"], w["runs"], agg["n_runs"])
     return 0
 
 

@@ -7,13 +7,15 @@ one line and turns into exit status 2.
 from __future__ import annotations
 
 import argparse
+import logging
 import math
-import sys
 import warnings
 from typing import Any
 
 from selfprop.analysis.dump import ENGINES
 from selfprop.analysis.errors import InputError
+
+log = logging.getLogger(__name__)
 
 SHOWN = ("N", "C", "gamma", "a", "n_samples", "steady", "n_frames_steady", "E", "M", "abs_M", "order", "phase",
          "phase_note", "En",
@@ -42,7 +44,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     warnings.formatwarning = lambda message, *_, **__: f"selfprop: warning: {message}\n"
     try:
         table = analyze(args.inputs, out, over=over, engine=args.engine, every=args.every,
-                        make_figures=not args.no_figures, progress=lambda s: print(s, file=sys.stderr))
+                        make_figures=not args.no_figures, progress=lambda s: log.info("%s", s))
     finally:
         warnings.formatwarning = shown
     for _, row in table.iterrows():
@@ -57,7 +59,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
                 text += f" +- {err:.2g}"
             print(f"  {key:>16} = {text}")
         for w in row.get("warnings", []):
-            print(f"selfprop: warning: {row['run']}: {w}", file=sys.stderr)
+            log.warning("%s: %s", row["run"], w)
     print(f"wrote {out / 'summary.parquet'}, {out / 'summary.csv'} and per-run tables and figures in {out}/<run>/")
     return 0
 

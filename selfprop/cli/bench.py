@@ -6,7 +6,6 @@ import argparse
 import json
 import math
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -53,7 +52,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         write_json(workdir / "bench.json", finite_or_null(json.loads(json.dumps(out, default=str)),
                                                           {"*": "not measured in this run"}))
         (workdir / "bench.md").write_text("\n".join(texts))
-        print(f"figures in {workdir / 'bench.json'} and {workdir / 'bench.md'}", file=sys.stderr)
+        print(f"figures in {workdir / 'bench.json'} and {workdir / 'bench.md'}")
     return 0
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
 
@@ -15,10 +14,11 @@ def _cmd_explore(args: argparse.Namespace) -> int:
 
     check_workers(args.workers, "--workers")
     out = writable_dir(args.output)  # proves it writable without making it
-    record = explore(out, args.sections or None, workers=args.workers, force=args.force)
+    record = explore(out, args.sections or None, workers=args.workers, force=args.force,
+                     progress=args.quietness == 0)
     print((out / "explore.md").read_text(), end="")
     print(f"done: {len(args.sections) or len(SECTIONS)} sections in {record['call_wall_time_s']:.0f} s; "
-          f"{out / 'explore.json'}", file=sys.stderr)
+          f"{out / 'explore.json'}")
     return 0
 
 
