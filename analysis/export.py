@@ -107,6 +107,10 @@ def export_trajectory(source: str | Path, output: str | Path, *, every: int = 1,
         else:
             with open(part, "w", encoding="ascii") as fh:
                 n, last = _write_extxyz(fh, frames, step_dt, R, m)
+        # gsd creates its files readable by the owner's group only; the export is a plain file
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(part, 0o666 & ~umask)
         os.replace(part, out)
     finally:
         part.unlink(missing_ok=True)

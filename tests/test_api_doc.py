@@ -2,24 +2,23 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from docblocks import code_blocks, exec_blocks
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_worked_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                              capsys: pytest.CaptureFixture[str]) -> None:
-    text = (ROOT / "docs" / "api.md").read_text()
-    blocks = re.findall(r"```python\n(.*?)```", text, re.DOTALL)
+    blocks = code_blocks("api.md", "python")
     assert len(blocks) == 1
     (tmp_path / "examples").symlink_to(ROOT / "examples")
     monkeypatch.chdir(tmp_path)
     namespace: dict[str, object] = {}
-    exec(compile(blocks[0], "docs/api.md", "exec"), namespace)
+    exec_blocks("api.md", blocks, namespace)
     out = capsys.readouterr().out
     assert out.splitlines()[0] == "129 0.45"  # as the comment says
     result = namespace["result"]

@@ -159,3 +159,18 @@ def test_export_refuses_what_it_cannot_write(gas_run: Path, tmp_path: Path,
     with pytest.raises(SceneError, match=r"^export input = '.*': holds no dump; set \[output\] dump_every"):
         export_trajectory(gas_run / "log.lammps", tmp_path / "log.gsd")
     assert not (tmp_path / "log.gsd").exists() and not list(tmp_path.glob(".*part*"))
+
+
+def test_the_mdanalysis_engine_says_how_to_install_it(gas_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """MDAnalysis is an extra: without it the reference engine is refused in one line that
+    names the extra, and the default reader works as before."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "MDAnalysis", None)  # as if it were not installed
+    assert cli.main(["analyze", str(gas_run), "-o", str(tmp_path / "a"), "--engine", "mdanalysis",
+                     "--no-figures"]) == 2
+    assert capsys.readouterr().err == (
+        "selfprop: error: --engine = 'mdanalysis': needs MDAnalysis, which is not installed; pip install "
+        '"selfprop[mdanalysis]" (or pip install MDAnalysis), or use the default columnar reader\n')
+    assert cli.main(["analyze", str(gas_run), "-o", str(tmp_path / "b"), "--no-figures"]) == 0
