@@ -51,6 +51,7 @@ def _cmd_deck(args: argparse.Namespace) -> int:
     # integrator) runs in any LAMMPS with the GRANULAR package: no plugin line to write
     plugin_free = not plugin_styles(scene)
     plugin = portable_plugin() if args.portable and not plugin_free else None
+    plugin_name = None if plugin is None else plugin.name
     out = writable_dir(args.output)
     rd = RunDir(out, scene_identity(scene, templates), writes=frozenset(INPUTS))
     if rd.check(force=args.force) is not None:
@@ -66,25 +67,30 @@ def _cmd_deck(args: argparse.Namespace) -> int:
         if rd.check(force=args.force) is not None:  # finished there since the first look
             return 0
         rd.clear(inputs=True)
-        deck = write_deck(scene, out, template_dirs=templates, ident=rd.identity, plugin=plugin)
+        deck = write_deck(scene, out, template_dirs=templates, ident=rd.identity, plugin=plugin_name)
     print(f"wrote {deck.input}, {out / 'data.lmp'}, {out / 'scene.json'}  (N = {scene.N}, C = {scene.C:.4f})")
     if callback_driven(scene):
         print(f"its drive is a Python callback: run it with selfprop run {shlex.quote(args.scene)} -o DIR")
         return 0
-    for line in run_hints(out, deck.input.name, portable=plugin is not None or plugin_free):
+    for line in run_hints(out, deck.input.name, portable=plugin.parent if plugin else plugin_free):
         print(line)
     return 0
 
 
-def run_hints(directory: Path, deck_name: str, *, portable: bool = False) -> list[str]:
-    """The exact commands that run a deck by hand, from any working directory."""
+def run_hints(directory: Path, deck_name: str, *, portable: bool | Path = False) -> list[str]:
+    """The exact commands that run a deck by hand, from any working directory; ``portable``:
+    the plugin's folder, which another lmp finds through LAMMPS_PLUGIN_PATH (True: a deck of
+    LAMMPS's own styles, which needs none)."""
     from selfprop.engine import lmp_command
 
     cd = f"cd {shlex.quote(str(directory.resolve()))} && "
     lmp = shlex.join(lmp_command())
     lines = [f"run it: {cd}{lmp} -in {deck_name}",
              f"    or: {cd}selfprop lmp -- -in {deck_name}"]
-    if portable:
+    if isinstance(portable, Path):
+        lines.append(f"    or, with any lmp of the same LAMMPS version: {cd}"
+                     f"LAMMPS_PLUGIN_PATH={shlex.quote(str(portable))} lmp -in {deck_name}")
+    elif portable:
         lines.append(f"    or, with any lmp of the same LAMMPS version: {cd}lmp -in {deck_name}")
     return lines
 
@@ -152,13 +158,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print(f"{k:>18} = {v:.6g}" if isinstance(v, float) else f"{k:>18} = {v}")
     print(f"outputs in {out}: log.lammps thermo.parquet thermo.csv summary.json")
     if summary.get("steady", True) is False:
-        print("selfprop: warning: the measured window is not a steady state (summary.json: steady = false):",
-              file=sys.stderr)
+        log.warning("the measured window is not a steady state (summary.json: steady = false):")
     elif summary.get("steady", True) is None:
-        print("selfprop: warning: the measured window earns no verdict (summary.json: steady = null):",
-              file=sys.stderr)
+        log.warning("the measured window earns no verdict (summary.json: steady = null):")
     for w in summary.get("warnings", []):
-        print(f"selfprop: warning: {w}", file=sys.stderr)
+        log.warning("%s", w)
     return 0
 
 
@@ -185,10 +189,10 @@ def _run_seeds(args: argparse.Namespace) -> int:
     agg = result["aggregate"]
     if not agg["steady"]:
         seeds = [result["seeds"][i] for i in agg["not_steady"]]
-        print(f"selfprop: warning: {agg['n_not_steady']} of {agg['n_runs']} measured windows are not a steady "
-              f"state (seeds {', '.join(map(str, seeds))}); the means include them", file=sys.stderr)
+        log.warning("%d of %d measured windows are not a steady state (seeds %s); the means include them",
+                    agg["n_not_steady"], agg["n_runs"], ", ".join(map(str, seeds)))
     for w in agg["warnings"]:
-        print(f"selfprop: warning: {w['text']} ({w['runs']} of {agg['n_runs']} runs)", file=sys.stderr)
+        log.warning("%s (%d of %d runs)", w["text"], w["runs"], agg["n_runs"])
     return 0
 
 
@@ -226,9 +230,11 @@ experiments, analyses of any 2D LAMMPS dump, movies and benchmarks."""
 
 WORKFLOW = """\
 start here:
-  selfprop run examples/gas.toml -o runs/gas              one run of a scene file
-  selfprop sweep examples/hysteresis.toml -o runs/h       gamma up and down, a chain per grid point
+  selfprop examples ex                                    the example scenes and sweeps, written into ex/
+  selfprop run ex/gas.toml -o runs/gas                    one run of a scene file
+  selfprop sweep ex/hysteresis.toml -o runs/h             gamma up and down, a chain per grid point
   selfprop status runs/h                                  which chains are done, running or failed
+  selfprop plot runs/h -o h.png                           E, |M| and order against gamma, per chain and leg
   selfprop analyze runs/gas -o runs/gas-analysis          observables with error bars, phase, figures
   selfprop movie runs/vortex -o vortex.gif                an animation of a run's dump
   selfprop reproduce --quick -o reproduction              the study's experiments, figures and report
@@ -325,7 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("-o", "--output", required=True, help="output directory")
     d.add_argument("--templates", help="directory of user templates searched before the packaged ones")
     d.add_argument("--portable", action="store_true",
-                   help="load the plugin by its path (plugin load), for an lmp outside this environment")
+                   help="a deck with no absolute path, for an lmp outside this environment: it names the plugin, "
+                        "which that lmp loads from LAMMPS_PLUGIN_PATH (docs/plugin-build.md)")
     d.add_argument("--force", action="store_true", help=FORCE_HELP)
     d.set_defaults(func=_cmd_deck)
 
@@ -379,6 +386,9 @@ def _extensions() -> list[Callable[[Any], None]]:
         "selfprop.cli.explore",
         "selfprop.cli.studies",
         "selfprop.cli.movie",
+        "selfprop.cli.export",
+        "selfprop.cli.examples",
+        "selfprop.cli.plot",
     ):
         try:
             module = __import__(mod, fromlist=["register"])
