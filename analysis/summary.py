@@ -23,8 +23,14 @@ import pandas as pd
 
 from selfprop.analysis.balance import energy_balance
 from selfprop.analysis.stats import Estimate, mean_with_error
-from selfprop.analysis.steady import NOT_APPLICABLE, decide_phase, measurement_start, phase_rule_exclusions
-from selfprop.analysis.verdict import TABLE_SERIES, judge_table
+from selfprop.analysis.steady import (
+    NOT_APPLICABLE,
+    decide_phase,
+    measurement_start,
+    phase_rule_exclusions,
+    transient_end,
+)
+from selfprop.analysis.verdict import TABLE_SERIES, judge_table, needs_more, table_series
 from selfprop.files import finite_or_null, write_json
 from selfprop.layout import SUMMARY, THERMO_TABLES
 from selfprop.provenance import source_hash
@@ -40,6 +46,40 @@ RECORD_FIELDS = ("wall_time_s", "np", "resumed", "t_offset")
 #: quantities averaged over the window, and the thermo column each comes from: the series the
 #: verdict judges (every average is judged, analysis/verdict.py)
 OBSERVABLES = TABLE_SERIES
+
+
+def measuring_window(df: pd.DataFrame, scene: Scene) -> pd.DataFrame:
+    """The rows a run's averages are taken over. A run measured until steady cuts its
+    transient where the data say it ended (analysis/steady.py :func:`transient_end`, on E
+    and the order parameter), not before t_equil; a fixed run applies :func:`steady_state`."""
+    if not scene.run.until_steady:
+        return steady_state(df, scene.run.t_equil)
+    after = df[df["time"] >= scene.run.t_equil - 1e-9 * max(1.0, scene.run.t_equil)]
+    series = {k: after[k].to_numpy(float) for k in ("E", "order") if k in after}
+    cut = transient_end(after["time"].to_numpy(float), series) if len(after) and series else None
+    return after.iloc[cut.index:] if cut is not None else after
+
+
+def measure_more(df: pd.DataFrame, scene: Scene) -> tuple[bool, float, str]:
+    """Whether a run measured until steady has earned its verdict, and if not roughly how
+    much longer to measure and why (analysis/verdict.py :func:`needs_more`, on the window
+    and the series the summary averages and judges)."""
+    window = measuring_window(df, scene)
+    if len(window) < 2:
+        return False, scene.run.t_measure, "the measuring window holds fewer than two thermo rows"
+    return needs_more(window["time"].to_numpy(float), table_series(window, OBSERVABLES))
+
+
+def measurement_of(df: pd.DataFrame, scene: Scene, extensions: int) -> dict[str, Any]:
+    """How long a run measured until steady ran, and why it stopped: ``steady`` (the window
+    earned its verdict), ``cap`` (it reached run.t_max first) or ``no help`` (measuring
+    longer cannot mend what failed), with the reason; ``extensions``: the chunks it was
+    extended by."""
+    enough, _, reason = measure_more(df, scene)
+    t_run = float(df["time"].iloc[-1]) if len(df) else 0.0
+    stopped = "steady" if enough else ("cap" if t_run >= scene.run.t_max * (1 - 1e-9) else "no help")
+    return {"t_run": t_run, "t_max": scene.run.t_max, "stopped": stopped, "reason": reason,
+            "extensions": extensions}
 
 
 def steady_state(df: pd.DataFrame, t_equil: float) -> pd.DataFrame:
@@ -122,7 +162,7 @@ def summarize(df: pd.DataFrame, scene: Scene) -> dict[str, Any]:
     0 for an exact integration of a steady state. The phase follows analysis/steady.py.
     Quantities a run cannot define (an error from one sample) are null, with the reason
     in ``null_reasons``: summary.json is strict JSON."""
-    ss = steady_state(df, scene.run.t_equil)
+    ss = measuring_window(df, scene)
     n = len(ss)
     out: dict[str, Any] = {
         "N": scene.N,
@@ -168,6 +208,8 @@ def summary_of_run(df: pd.DataFrame, scene: Scene, record: dict[str, Any]) -> di
     t_offset = record.get("t_offset")
     rows = df.assign(time=df["time"] - t_offset) if t_offset is not None else df
     out = summarize(rows, scene)
+    if scene.run.until_steady:
+        out["measured"] = measurement_of(rows, scene, len(record.get("extended", [])))
     out.update({k: record[k] for k in RECORD_FIELDS if k in record})
     out.update(record.get("extra") or {})
     out["identity"] = record.get("identity")
@@ -188,6 +230,12 @@ def write_summary(directory: str | Path, summary: dict[str, Any]) -> None:
     write_json(Path(directory) / SUMMARY, summary)
 
 
+def is_current(summary: dict[str, Any] | None, record: dict[str, Any]) -> bool:
+    """Whether a run's summary.json is the current analysis of the run ``record`` describes."""
+    return summary is not None and summary.get("identity") == record.get("identity") \
+        and summary.get("analysis") == analysis_hash()
+
+
 def current_summary(directory: str | Path, scene: Scene, record: dict[str, Any]) -> tuple[dict[str, Any], bool]:
     """The summary of the finished run in ``directory`` (``record``: its run.json) under
     the current analysis, and whether it had to be derived now: a summary of another run
@@ -195,8 +243,7 @@ def current_summary(directory: str | Path, scene: Scene, record: dict[str, Any])
     thermo.parquet and written."""
     d = Path(directory)
     summary = load_summary(d)
-    if summary is not None and summary.get("identity") == record.get("identity") \
-            and summary.get("analysis") == analysis_hash():
+    if summary is not None and is_current(summary, record):
         return summary, False
     summary = summary_of_run(pd.read_parquet(d / THERMO_TABLES[0]), scene, record)
     write_summary(d, summary)

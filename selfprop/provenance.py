@@ -139,10 +139,13 @@ def template_contents(template_dirs: list[Path] | None) -> dict[str, str]:
 
 
 def physics_of(scene: Scene) -> dict[str, Any]:
-    """The validated scene, defaults filled in, without its name (a label, not physics).
-    A scene that starts from another run's final state holds that run's identity in
-    place of its path: the same state from a moved or copied run is the same run."""
+    """The validated scene, defaults filled in, without its name (a label, not physics),
+    and without the cap of an adaptive measurement that a fixed run does not have. A
+    scene that starts from another run's final state holds that run's identity in place
+    of its path: the same state from a moved or copied run is the same run."""
     out = {k: v for k, v in scene.to_dict().items() if k != "name"}
+    if not scene.run.until_steady:
+        out["run"] = {k: v for k, v in out["run"].items() if k not in ("until_steady", "t_max")}
     if scene.disks.from_run is not None:
         source = from_run_source(scene.disks.from_run)
         out["disks"] = {**out["disks"], "from_run": {"identity": source["identity"]}}

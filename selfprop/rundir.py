@@ -74,8 +74,10 @@ def run_files(scene: Scene, *, final_restart: bool = False, csv: bool = True, in
         names.add(DUMP_NAME)
     if scene.output.restart_every > 0:
         names |= {*RESTART_FILES, RESUME_DECK}
-    if final_restart:
-        names.add(FINAL_RESTART)
+    if final_restart or scene.run.until_steady:
+        # the final restart of a step a sweep continues, or of a run extended in place (its
+        # resume deck continues it)
+        names |= {FINAL_RESTART, RESUME_DECK}
     return frozenset(names)
 
 

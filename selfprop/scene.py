@@ -180,6 +180,11 @@ class Run:
     integrator: str = "verlet"
     overlap_limit: float = 0.5
     allow_large_dt: bool = False
+    #: measure until the window earns its verdict (selfprop.workflows.runs): t_equil and
+    #: t_measure make the first chunk, the run is extended in place until every judged
+    #: series is steady or the run reaches t_max
+    until_steady: bool = False
+    t_max: float = 300.0
 
 
 @dataclass(frozen=True)
@@ -642,8 +647,9 @@ def _check_steps(scene: Scene, dt: float) -> None:
     """Step counts LAMMPS can run, named by the key that made them too many or too few."""
     r = scene.run
     n_equil, n_measure = round(r.t_equil / dt), round(r.t_measure / dt)
-    n = n_equil + n_measure
-    length = "run.t_measure" if r.t_measure >= r.t_equil else "run.t_equil"
+    # a run measured until steady may reach t_max: its counts are those of t_max
+    n = max(n_equil + n_measure, round(r.t_max / dt)) if r.until_steady else n_equil + n_measure
+    length = "run.t_max" if r.until_steady else ("run.t_measure" if r.t_measure >= r.t_equil else "run.t_equil")
     # An empty window (no step after t_equil) has no thermo row to average; a window of
     # one step has one, since LAMMPS prints a row at the last step of every run.
     if n_measure < 1:
@@ -953,6 +959,12 @@ def _validate_run(scene: Scene) -> None:
     check_number("run.t_measure", r.t_measure, nonneg=True)
     if r.t_equil + r.t_measure <= 0:
         raise SceneError("run.t_measure", r.t_measure, "leaves nothing to run", "give t_equil + t_measure > 0")
+    if _flag("run.until_steady", r.until_steady):
+        t_max = check_number("run.t_max", r.t_max, positive=True)
+        if t_max < r.t_equil + r.t_measure:
+            raise SceneError("run.t_max", t_max, f"is below the first chunk t_equil + t_measure = "
+                             f"{r.t_equil + r.t_measure:g}: the run could not be extended at all",
+                             f"give t_max > {r.t_equil + r.t_measure:g}, or shorten t_equil and t_measure")
     check_integer("run.thermo_every", r.thermo_every, minimum=1)
     check_integer("run.sample_every", r.sample_every, minimum=1)
     if r.thermo_every % r.sample_every:

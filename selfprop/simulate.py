@@ -49,7 +49,7 @@ from selfprop.errors import RunError, SceneError
 from selfprop.files import write_text
 from selfprop.guards import preflight, raise_if_tripped
 from selfprop.initial import State
-from selfprop.layout import DECK_NAME, DUMP_NAME, LOG_NAME, RESTART_FILES, RESUME_DECK, SCENE_JSON
+from selfprop.layout import DECK_NAME, DUMP_NAME, FINAL_RESTART, LOG_NAME, RESTART_FILES, RESUME_DECK, SCENE_JSON
 from selfprop.mapping import to_lammps
 from selfprop.ownership import entries
 from selfprop.progress import follow_run
@@ -197,8 +197,57 @@ def simulate(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inproces
     done = rd.check(force=force)
     if done is not None:
         return Outcome(rd.path, done, True)
+    # a run measured until steady ends with the restart file its extensions continue from
+    final = FINAL_RESTART if scene.run.until_steady else None
     return simulate_in(rd, scene, np_ranks=np_ranks, inprocess=inprocess, template_dirs=template_dirs, force=force,
-                       progress=progress, state=state)
+                       progress=progress, state=state, final_restart=final)
+
+
+# ------------------------------------------------------------------ extending
+def extend(rd: RunDir, scene: Scene, t_extra: float, *, np_ranks: int = 1, inprocess: bool = False,
+           reuse: bool = False, template_dirs: list[Path] | None = None, csv: bool = True,
+           progress: bool = False) -> Outcome:
+    """Measure a finished run ``t_extra`` time units longer, in place: continue it from its
+    final restart file (restart.end) with its own deck's resume variant (the log appended
+    behind a marker, the dump appended, ``run N upto``, a new restart.end at the end), and
+    merge the thermo rows. The run keeps its identity; its record lists the extensions, its
+    summary is dropped (derived again from the longer table)."""
+    with rd.lock() as lock:
+        record = rd.finished()
+        if record is None:
+            raise SceneError(rd.key, str(rd.path), "holds no finished run of this scene to extend",
+                             "run it first")
+        restart = rd.path / FINAL_RESTART
+        step = restart_step(restart) if restart.is_file() else None
+        if step is None:
+            raise SceneError(rd.key, str(rd.path), f"holds no complete final restart file ({FINAL_RESTART})",
+                             "extend a run measured with run.until_steady = true (it writes one), or run it again "
+                             "longer")
+        params = to_lammps(scene)
+        n_extra = max(scene.run.thermo_every, round(t_extra / params.dt / scene.run.thermo_every)
+                      * scene.run.thermo_every)
+        text = checked_render(scene, params, template_dirs, restart_file=FINAL_RESTART, resume_step=step,
+                              n_steps=step + n_extra, final_restart=FINAL_RESTART)
+        write_text(rd.path / RESUME_DECK, text)
+        _drop_partial_line(rd.path / LOG_NAME)
+        truncate_dump(rd.path / DUMP_NAME, step)
+        before = set(entries(rd.path))
+        t0 = time.perf_counter()
+        try:
+            with follow_run(rd.path / LOG_NAME, step + n_extra, f"extend '{scene.name}'", enabled=progress):
+                execute(Deck(rd.path, scene, params), np_ranks=np_ranks, inprocess=inprocess, reuse=reuse,
+                        deck_name=RESUME_DECK, log=None, pass_fds=(lock,))
+            df = merged_thermo(rd.path / LOG_NAME, scene.run.thermo_every)
+        except RunError as exc:
+            rd.fail(exc, lambda: merged_thermo(rd.path / LOG_NAME, scene.run.thermo_every), csv=csv)
+            rd.claim_new(before)
+            raise_if_tripped(exc, rd.path)
+            raise
+        rd.claim_new(before)
+        extensions = [*record.get("extended", []), {"step": step, "steps": n_extra}]
+        record = {**record, "wall_time_s": float(record.get("wall_time_s", 0.0)) + time.perf_counter() - t0,
+                  "extended": extensions}
+        return Outcome(rd.path, rd.finish(df, record, csv=csv), False)
 
 
 # ------------------------------------------------------------------ resuming

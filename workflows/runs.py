@@ -11,19 +11,57 @@ or figure changes nothing at all.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from selfprop.analysis.summary import current_summary, summary_of_run, write_summary
+from selfprop.analysis.summary import (
+    current_summary,
+    is_current,
+    load_summary,
+    measure_more,
+    summary_of_run,
+    write_summary,
+)
+from selfprop.errors import SceneError
 from selfprop.layout import RUN_RECORD, SCENE_JSON, THERMO_TABLES
-from selfprop.rundir import RunDir, scene_from_json
+from selfprop.rundir import RunDir, run_files, scene_from_json, scene_of
 from selfprop.scene import Scene
-from selfprop.simulate import Outcome, resume, simulate, simulate_in
+from selfprop.simulate import Outcome, extend, resume, simulate, simulate_in
 
 log = logging.getLogger(__name__)
+
+
+#: an extension measures at least this share of the run so far: the estimate of how much
+#: longer to measure is a lower bound on short windows (their tau reads low), and each
+#: extension is a LAMMPS start
+MIN_EXTENSION = 0.5
+
+
+def until_steady(outcome: Outcome, rd: RunDir, scene: Scene, **extend_kw: Any) -> Outcome:
+    """A run measured until steady (``run.until_steady``), extended in place
+    (selfprop.simulate.extend) until its window earns its verdict
+    (selfprop.analysis.summary.measure_more), more time cannot help, or it reaches
+    ``run.t_max``. Any other run is returned as it is."""
+    if not scene.run.until_steady:
+        return outcome
+    while True:
+        df = pd.read_parquet(outcome.directory / THERMO_TABLES[0])
+        t_offset = outcome.record.get("t_offset")
+        if t_offset is not None:
+            df = df.assign(time=df["time"] - t_offset)
+        enough, extra, reason = measure_more(df, scene)
+        t_run = float(df["time"].iloc[-1])
+        left = scene.run.t_max - t_run
+        if enough or not math.isfinite(extra) or left <= 1e-9 * scene.run.t_max:
+            return outcome
+        extra = min(max(extra, MIN_EXTENSION * t_run), left)
+        log.info("%s: %s; measuring %.3g time units longer (t = %.4g of at most %g)", outcome.directory, reason,
+                 extra, t_run, scene.run.t_max)
+        outcome = extend(rd, scene, extra, **extend_kw)
 
 
 def summarized(outcome: Outcome, scene: Scene) -> dict[str, Any]:
@@ -50,6 +88,11 @@ def run_scene(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inproce
     ``progress``: a progress line on stderr (selfprop.progress)."""
     outcome = simulate(scene, directory, np_ranks=np_ranks, inprocess=inprocess, template_dirs=template_dirs,
                        force=force, progress=progress)
+    if not (outcome.reused and is_current(load_summary(outcome.directory), outcome.record)):
+        # a finished run measured until steady is measured again only where the analysis changed
+        rd = RunDir(outcome.directory, outcome.record["identity"], writes=run_files(scene))
+        outcome = until_steady(outcome, rd, scene, np_ranks=np_ranks, inprocess=inprocess,
+                               template_dirs=template_dirs, progress=progress)
     summary = summarized(outcome, scene)
     if outcome.reused and on_reuse is not None:
         on_reuse(summary)
@@ -57,8 +100,13 @@ def run_scene(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inproce
 
 
 def run_in(rd: RunDir, scene: Scene, **kwargs: Any) -> dict[str, Any]:
-    """:func:`selfprop.simulate.simulate_in` and the summary of what it ran (or found)."""
-    return summarized(simulate_in(rd, scene, **kwargs), scene)
+    """:func:`selfprop.simulate.simulate_in`, measured until steady where the scene asks
+    for it, and the summary of what it ran (or found)."""
+    outcome = simulate_in(rd, scene, **kwargs)
+    if not (outcome.reused and is_current(load_summary(outcome.directory), outcome.record)):
+        extend_kw = {k: kwargs[k] for k in ("np_ranks", "inprocess", "reuse", "template_dirs", "csv") if k in kwargs}
+        outcome = until_steady(outcome, rd, scene, **extend_kw)
+    return summarized(outcome, scene)
 
 
 def finished_summary(rd: RunDir, scene: Scene) -> dict[str, Any] | None:
@@ -87,3 +135,23 @@ def load_run_summary(directory: str | Path) -> dict[str, Any] | None:
     if record is None:
         return None
     return summarized(Outcome(d, record, True), scene_from_json(d / SCENE_JSON))
+
+
+def extend_run(directory: str | Path, t_extra: float, *, np_ranks: int = 1, progress: bool = False,
+               key: str = "--extend") -> dict[str, Any]:
+    """Measure the finished run in ``directory`` ``t_extra`` time units longer, in place
+    (selfprop.simulate.extend: it needs the run's final restart file); return the summary
+    of the whole, longer run. The run keeps its identity."""
+    d = Path(directory)
+    if not (d / SCENE_JSON).is_file() or not (d / RUN_RECORD).is_file():
+        raise SceneError(key, str(d), "holds no finished selfprop run", "give the directory of a finished run")
+    if not (isinstance(t_extra, int | float) and math.isfinite(t_extra) and t_extra > 0):
+        raise SceneError("--by", t_extra, "must be a time > 0", "give the time units to add, e.g. --by 50")
+    scene = scene_from_json(d / SCENE_JSON, key)
+    info = scene_of(d)
+    folders = info.get("templates", {}).get("folders", []) if isinstance(info.get("templates"), dict) else []
+    rd = RunDir(d, str(info.get("identity", "")), key=key,
+                writes=run_files(scene, final_restart=True, csv=(d / THERMO_TABLES[1]).exists()))
+    outcome = extend(rd, scene, float(t_extra), np_ranks=np_ranks, template_dirs=[Path(f) for f in folders] or None,
+                     csv=(d / THERMO_TABLES[1]).exists(), progress=progress)
+    return summarized(outcome, scene)

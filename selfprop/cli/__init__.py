@@ -113,12 +113,25 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from selfprop.layout import RUN_RECORD
     from selfprop.rundir import scene_from_json
     from selfprop.simulate import output_bytes
-    from selfprop.workflows.runs import resume_run, run_scene
+    from selfprop.workflows.runs import extend_run, resume_run, run_scene
 
     if args.np < 1:
         raise SceneError("--np", args.np, "must be >= 1", "give the number of MPI ranks, e.g. --np 2")
     if args.seeds is not None:
         return _run_seeds(args)
+    if (args.by is None) != (args.extend is None):
+        given, missing = ("--by", "--extend DIR") if args.extend is None else ("--extend", "--by T")
+        raise SceneError(given, args.by if args.extend is None else args.extend, f"needs {missing}",
+                         "extend a finished run with: selfprop run --extend DIR --by T")
+    if args.extend is not None:
+        if args.scene is not None or args.output is not None or args.resume is not None:
+            raise SceneError("--extend", args.extend, "takes no scene file, -o or --resume",
+                             "give only the run directory and --by T: it holds its scene and its deck")
+        out = writable_dir(args.extend, key="--extend")
+        summary = extend_run(out, args.by, np_ranks=args.np, progress=args.quietness == 0)
+        print(f"{out}: measured {args.by:g} time units longer, to t = {summary['t_end']:.6g}")
+        _print_summary(summary, out)
+        return 0
     if args.resume is not None:
         if args.scene is not None or args.output is not None or args.templates is not None or args.force:
             given = next(a for a in (args.scene, args.output, args.templates, "--force") if a)
@@ -148,14 +161,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
                             progress=args.quietness == 0,
                             on_reuse=lambda _s: print(f"{out} holds this scene's finished run already "
                                                       "(same identity): reused, nothing was run"))
+    _print_summary(summary, out)
+    return 0
+
+
+def _print_summary(summary: dict[str, Any], out: Path) -> None:
+    """The run's numbers on stdout, its verdict's warnings on stderr (as log records)."""
     kinetic = () if "E" in summary else ("KE", "KE_err")  # a run without the contact tally has no E
     keys = ("N", "C", "gamma", "a", "E", "E_err", *kinetic, "abs_M", "abs_M_err", "order", "order_err", "phase",
-            "phase_note",
+            "phase_note", "steady",
             "P_in", "P_diss", "balance_residual", "max_overlap", "wall_time_s")
     for k in keys:
         if k in summary:
             v = summary[k]
             print(f"{k:>18} = {v:.6g}" if isinstance(v, float) else f"{k:>18} = {v}")
+    if isinstance(summary.get("measured"), dict):
+        m = summary["measured"]
+        print(f"{'measured':>18} = until t = {m['t_run']:.6g} ({m['stopped']}, {m['extensions']} extension"
+              f"{'s' if m['extensions'] != 1 else ''}; at most {m['t_max']:g})")
     print(f"outputs in {out}: log.lammps thermo.parquet thermo.csv summary.json")
     if summary.get("steady", True) is False:
         log.warning("the measured window is not a steady state (summary.json: steady = false):")
@@ -163,7 +186,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
         log.warning("the measured window earns no verdict (summary.json: steady = null):")
     for w in summary.get("warnings", []):
         log.warning("%s", w)
-    return 0
 
 
 def _run_seeds(args: argparse.Namespace) -> int:
@@ -341,6 +363,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", help="run directory")
     r.add_argument("--np", type=int, default=1, help="MPI ranks (through the wheel's mpirun)")
     r.add_argument("--templates", help="directory of user templates searched before the packaged ones")
+    r.add_argument("--extend", metavar="DIR",
+                   help="measure the finished run in DIR longer, in place (it must hold its final restart file: "
+                        "runs measured until_steady and sweep steps do), by --by T time units")
+    r.add_argument("--by", type=float, metavar="T", help="with --extend: the time units to add")
     r.add_argument("--resume", metavar="DIR",
                    help="continue the killed run in DIR from its last restart file ([output] restart_every)")
     r.add_argument("--seeds", metavar="K",
