@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from simhelpers import SHORT_SCENE
 
 from selfprop.engine import open_lammps
 
@@ -24,18 +25,6 @@ def lmp_instance() -> Iterator[Any]:
 
 
 
-#: 51 disks, 427 steps: a whole `selfprop run` in well under a second
-SHORT_SCENE = """\
-name = "short"
-[box]
-L = 10.0
-[disks]
-C = 0.4
-seed = 3
-[run]
-t_equil = 0.05
-t_measure = 0.1
-"""
 
 
 @pytest.fixture

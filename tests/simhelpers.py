@@ -24,6 +24,20 @@ from selfprop.layout import DUMP_NAME, LOG_NAME
 from selfprop.scene import Scene, scene_from_dict
 from selfprop.workflows.runs import run_scene
 
+#: 51 disks, 427 steps: a whole `selfprop run` in well under a second
+SHORT_SCENE = """\
+name = "short"
+[box]
+L = 10.0
+[disks]
+C = 0.4
+seed = 3
+[run]
+t_equil = 0.05
+t_measure = 0.1
+"""
+
+
 Array = NDArray[np.float64]
 
 

@@ -44,7 +44,7 @@ def test_the_api_names_are_the_library_functions() -> None:
 
 def test_run_gives_a_result_with_its_verdict(tmp_path: Path) -> None:
     scene = selfprop.load_scene(Path(__file__).parents[1] / "examples" / "gas.toml").with_updates(
-        {"box.L": 8.0, "run.t_equil": 0.1, "run.t_measure": 0.4})
+        {"box.L": 8.0, "run.t_equil": 0.1, "run.t_measure": 0.4, "run.until_steady": False})
     result = selfprop.run(scene, tmp_path / "r", progress=False)
     assert result.directory == tmp_path / "r"
     assert result.steady is result.summary["steady"] and result.warnings == result.summary["warnings"]

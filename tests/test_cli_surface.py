@@ -100,7 +100,7 @@ def test_run_progress_line_and_log_lines(scene: Path, tmp_path: Path, capsys: py
         assert [ln for ln in err if ln.startswith("selfprop: run ")][-1].startswith(
             "selfprop: run 'short': 427/427 steps (100%)"), err
         # the verdict's warnings, through logging, one line each
-        assert "selfprop: warning: the measured window is not a steady state (summary.json: steady = false):" in err
+        assert "selfprop: warning: the measured window earns no verdict (summary.json: steady = null):" in err
         assert cli.main(["-v", "run", str(scene), "-o", str(tmp_path / "loud")]) == 0
         err = capsys.readouterr().err
         assert err.startswith("selfprop: run 'short' in ") and "N = 51, 427 steps" in err, err

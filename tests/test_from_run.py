@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHORT_SCENE
+from simhelpers import SHORT_SCENE
 
 from selfprop import cli
 from selfprop.errors import SceneError

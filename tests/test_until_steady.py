@@ -14,12 +14,9 @@ from test_faults import BASE
 from test_rundir import one_error
 
 from selfprop import cli
-from selfprop.scene import load_scene
-from selfprop.workflows.runs import run_scene
 from selfprop.workflows.spec import sweep_from_dict
 from selfprop.workflows.sweep import run_sweep
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 #: the 12 soft disks of test_faults, measured until steady from a first chunk of 0.5
 UNTIL = BASE + "until_steady = true\nt_max = 40.0\n"
 
@@ -90,12 +87,3 @@ def load_scene_dict() -> dict[str, object]:
     data = tomllib.loads(UNTIL)
     data["run"]["t_max"] = 6.0
     return data
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize(("name", "phase"), [("gas.toml", "disordered"), ("vortex-snapshot.toml", "vortex")])
-def test_the_readme_examples_earn_their_phase_as_written(name: str, phase: str, tmp_path: Path) -> None:
-    """The README's gas and vortex, as written: measured until steady, each gets its phase."""
-    s = run_scene(load_scene(EXAMPLES / name), tmp_path / "run")
-    assert s["phase"] == phase and s["steady"] is True, (s["phase"], s["steady"], s.get("warnings"))
-    assert s["measured"]["stopped"] == "steady"

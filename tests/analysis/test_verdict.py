@@ -270,12 +270,11 @@ def test_calibration_ratios_are_exact_on_handmade_summaries() -> None:
 
 @pytest.mark.parametrize("example,phase", [("gas", "disordered"), ("vortex-snapshot", "vortex")])
 def test_the_readme_examples_as_written_get_their_phases(example: str, phase: str, tmp_path: Path) -> None:
-    """examples/gas.toml and examples/vortex-snapshot.toml as written (20 time units
-    measured): the data decide their phases (the vortex's <order> = -0.815 +- 0.002 printed
-    'undetermined' before); their windows are too short for calibrated error bars, which the
-    verdict says (null, never drifting) until a longer window earns it (issue 23, item 5)."""
+    """examples/gas.toml and examples/vortex-snapshot.toml as written: the data decide their
+    phases (the vortex's <order> = -0.815 +- 0.002 printed 'undetermined' before), and,
+    measured until steady, their windows earn calibrated error bars (issue 23, item 5)."""
     scene = Path(__file__).resolve().parents[2] / "examples" / f"{example}.toml"
     assert main(["run", str(scene), "-o", str(tmp_path / example)]) == 0
     s = json.loads((tmp_path / example / "summary.json").read_text())
-    assert s["phase"] == phase and s["steady"] is None and s["failed"] == []
-    assert s["null_reasons"]["steady"].startswith("too short") and s["err_factor"] > 1
+    assert s["phase"] == phase and s["steady"] is True and s["failed"] == [] and s["err_factor"] == 1
+    assert s["measured"]["stopped"] == "steady" and s["measured"]["extensions"] >= 1

@@ -338,6 +338,25 @@ def gamma_c_table(records: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def claims_table(rows: list[dict[str, Any]]) -> list[str]:
+    """The study's claims first (workflows/studies/claims.py): statement, value, verdict, figure."""
+    if not rows:
+        return []
+    out = ["## The study's claims", "",
+           "Each claim of the 1995 study, the value this reproduction measures, and the verdict the data give "
+           "(confirmed or refuted beyond the errors, or not resolved at this resolution, with the reason). The "
+           "sections after the table hold the detail.", "",
+           "| claim | the study | measured | verdict | figure |", "|---|---|---|---|---|"]
+    for c in rows:
+        cell = lambda x: str(x).replace("|", "\\|")  # noqa: E731
+        out.append(f"| {cell(c['claim'])} | {cell(c['statement'])} | {cell(c['measured'])} | "
+                   f"**{c['verdict']}**: {cell(c['reason'])} | [{c['figure']}]({c['figure']}.png) |")
+    protocols = sorted({c["protocol"] for c in rows if c.get("protocol")})
+    if protocols:
+        out += ["", "gamma_c comes from: " + "; ".join(protocols) + "."]
+    return [*out, ""]
+
+
 def report_markdown(r: dict[str, Any]) -> str:
     p = r["parameters"]
     se = r["state_equation"]
@@ -347,6 +366,7 @@ def report_markdown(r: dict[str, Any]) -> str:
     lines = [
         f"# Reproduction report ({p['mode']})",
         "",
+        *claims_table(r.get("claims") or []),
         "Limon Duparcmeur, Herrmann & Troadec, J. Phys. I France 5, 1119 (1995), reproduced with selfprop "
         f"{r['versions']['selfprop']} on LAMMPS {r['versions']['lammps']}. Wall time of this call: "
         f"{r['wall_time_s']:.0f} s; the {r['n_runs']} runs took {r['runs_wall_time_s']:.0f} s of LAMMPS time in all "

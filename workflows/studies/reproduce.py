@@ -53,6 +53,7 @@ from selfprop.analysis.phase import (
     state_equation_residuals,
     transitions,
 )
+from selfprop.analysis.pipeline import analyze_run, locate
 from selfprop.analysis.study_figures import (
     fig1_energy,
     fig2_state,
@@ -72,6 +73,7 @@ from selfprop.scene import DEFAULT_DT_FRACTION
 from selfprop.workflows.chain import Chain, ChainResult, build_chains
 from selfprop.workflows.refine import run_refined
 from selfprop.workflows.spec import SweepSpec
+from selfprop.workflows.studies.claims import claims, minimum_in_C
 from selfprop.workflows.studies.report import report_markdown, trends
 from selfprop.workflows.sweep import collect
 
@@ -446,6 +448,12 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
         cols = [c for c in ("gamma", "N", "L", "a", "order", "order_err", "E", "E_err", "phase", "steady")
                 if c in snaps]
         report["snapshots"] = snaps[cols].to_dict("records")
+        # the density near the walls against the centre, from each snapshot's frames
+        for snap, (_, row) in zip(report["snapshots"], snaps.iterrows(), strict=True):
+            d = step_dir(runs, row)
+            if d is not None and (d / "dump.lammpstrj").exists():
+                dens = analyze_run(locate(d / "dump.lammpstrj"), None, make_figures=False).summary
+                snap.update({k: dens[k] for k in ("C_wall", "C_wall_err", "C_centre", "C_centre_err") if k in dens})
 
     # Fig. 6: gamma_c of every point of the phase diagram, both legs, the mean over its
     # seeds (one chain per seed): one record per (L, C, a, leg). The hysteresis chains (a
@@ -473,6 +481,7 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
     report["scaling_law_full_range"] = laws_all
     report["figures"]["fig7"] = fig7_exponents(exps, out, ranges, formats=plan.formats)
     report["trends"] = trends(report["gamma_c"])
+    report["C_min"] = minimum_in_C(report["gamma_c"])
 
     # stiffness sensitivity: gamma_c of the a = 1 hysteresis chain and C0 at other Y
     sens = []
@@ -502,6 +511,7 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
                     pass
             sens.append(rec)
     report["stiffness_sensitivity"] = sens
+    report["claims"] = claims(report, trends)
     return report
 
 
