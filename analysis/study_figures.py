@@ -240,8 +240,10 @@ def fig6_phase(trans: list[dict[str, Any]], params: dict[str, Any], out: Path, *
                 for side, mk in (("above", "^"), ("below", "v")):
                     pts = [t for t in rows if not t["found"] and t.get("bound") == side]
                     if pts:
+                        # a line of bounds alone still needs its entry in the legend
+                        label = None if found else f"L = {L:g}, {direction}: {side} the range"
                         ax.plot([1 / t["C"] for t in pts], [t["gamma_c"] for t in pts], mk, color=colors[L],
-                                ms=6, mfc=colors[L] if fill else "none", alpha=0.8)
+                                ms=6, mfc=colors[L] if fill else "none", alpha=0.8, label=label)
         ax.axhspan(g_lo, g_hi, color="0.96", zorder=0)
         ax.text(0.03, 0.97, "vortex (above the lines)", transform=ax.transAxes, ha="left", va="top", fontsize=8.5)
         ax.text(0.03, 0.04, "disordered (below)", transform=ax.transAxes, ha="left", va="bottom", fontsize=8.5)
@@ -253,7 +255,7 @@ def fig6_phase(trans: list[dict[str, Any]], params: dict[str, Any], out: Path, *
     for ax in axes[0]:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7.5, loc="center right")
-    fig.suptitle("Phase diagram (bars 2$\\sigma$; grey: the swept range): " + protocol_caption(params), fontsize=9.5)
+    fig.suptitle("Phase diagram (bars 2$\\sigma$; grey: the swept range)\n" + protocol_caption(params), fontsize=9.5)
     grid(axes)
     return save_study(fig, out, "fig6", formats)
 

@@ -139,6 +139,9 @@ SEEDS = [1, 2, 3]
 SETTLE = 2
 #: the hysteresis chains' drive beyond the phase diagram's a (fig1's third branch, fig3)
 HYSTERESIS_A_ONLY = 5.0
+#: the quick reproduction's other box sizes (beside L = 15): smaller than the study's 20
+#: and 25, so that the claim "the larger the box, the lower gamma_c" fits in its budget
+QUICK_BOXES = [10.0, 20.0]
 #: RSA reaches C = 0.50 in an L = 15 box (README, "Reach of the initial states"): the phase
 #: diagram starts from RSA up to this packing fraction and from the triangular lattice above
 RSA_C_MAX = 0.45
@@ -173,13 +176,18 @@ def make_plan(mode: str) -> Plan:
                                           "contact.gamma", coarse, "up_down", refine=list(REFINE), settle=SETTLE)
     dense = base_scene()
     dense["disks"]["init"] = "triangular"
-    # quick: one lattice box (a second, C = 0.6, cost 40 s of LAMMPS and left the run at
-    # the two-minute budget)
-    Cs_all = [0.3, 0.45, 0.75] if quick else [0.1, 0.2, 0.3, 0.45, 0.6, 0.8]
+    # quick: C = 0.6 between 0.45 and 0.75 puts the lines' minimum inside the grid; the other
+    # box sizes (smaller than the study's, for time) come at C = 0.45 alone (phase_boxes)
+    Cs_all = [0.3, 0.45, 0.6, 0.75] if quick else [0.1, 0.2, 0.3, 0.45, 0.6, 0.8]
     for name, base, Cs in (("phase", base_scene(), [C for C in Cs_all if C <= RSA_C_MAX]),
                            ("phase_dense", dense, [C for C in Cs_all if C > RSA_C_MAX])):
         plan.sweeps[name] = SweepSpec(name, base, {"box.L": Ls, "disks.C": Cs, "drive.a": As, "disks.seed": SEEDS},
                                       "contact.gamma", coarse, "up_down", refine=list(REFINE), settle=SETTLE)
+    if quick:
+        plan.sweeps["phase_boxes"] = SweepSpec("phase_boxes", base_scene(),
+                                               {"box.L": QUICK_BOXES, "disks.C": [0.45], "drive.a": As,
+                                                "disks.seed": SEEDS},
+                                               "contact.gamma", coarse, "up_down", refine=list(REFINE), settle=SETTLE)
     plan.sweeps["state"] = SweepSpec(
         "state", base_scene(),
         {"disks.C": [0.15, 0.25, 0.35, 0.45, 0.55] if quick else [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7],
@@ -288,10 +296,10 @@ def _reproduce(plan: Plan, out: Path, *, force: bool, workers: int | None, sched
                      for f in res.failures]
         if len(res.table):
             tables[name] = add_phases(res.table)
-    # one phase diagram: the RSA starts and the lattice starts of denser boxes
-    if "phase_dense" in tables:
-        tables["phase"] = pd.concat([tables.get("phase", pd.DataFrame()), tables.pop("phase_dense")],
-                                    ignore_index=True)
+    # one phase diagram: the RSA starts, the lattice starts of denser boxes, the other box sizes
+    parts = [tables.pop(k) for k in sorted(tables) if k.startswith("phase_")]
+    if parts:
+        tables["phase"] = pd.concat([tables.get("phase", pd.DataFrame()), *parts], ignore_index=True)
     report = analyse(plan, tables, runs, out, movie=movie)
     report["failures"] = failures
     report["reused_steps"] = int(sum(results[c.identity].reused for c in unique))
