@@ -167,7 +167,10 @@ def test_the_mdanalysis_engine_says_how_to_install_it(gas_run: Path, tmp_path: P
     names the extra, and the default reader works as before."""
     import sys
 
-    monkeypatch.setitem(sys.modules, "MDAnalysis", None)  # as if it were not installed
+    # as if it were not installed: its submodules too, which an earlier test may have imported
+    for name in [n for n in sys.modules if n == "MDAnalysis" or n.startswith("MDAnalysis.")] or ["MDAnalysis"]:
+        monkeypatch.setitem(sys.modules, name, None)
+    monkeypatch.setitem(sys.modules, "MDAnalysis.coordinates.LAMMPS", None)
     assert cli.main(["analyze", str(gas_run), "-o", str(tmp_path / "a"), "--engine", "mdanalysis",
                      "--no-figures"]) == 2
     assert capsys.readouterr().err == (
