@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -27,7 +27,7 @@ def _number(x: Any) -> float:
     return float(x) if isinstance(x, int | float) and not isinstance(x, bool) else math.nan
 
 
-def aggregate(summaries: Sequence[dict[str, Any]], quantities: Sequence[str] = QUANTITIES) -> dict[str, Any]:
+def aggregate(summaries: Sequence[Mapping[str, Any]], quantities: Sequence[str] = QUANTITIES) -> dict[str, Any]:
     """Across-run statistics of ``summaries`` (run summaries, one per seed): per quantity
     ``mean``, ``spread``, ``seed_err``, ``within_err``, ``ratio``, ``n`` (runs with a
     finite value; the spread and what follows from it need two), and the verdict of the

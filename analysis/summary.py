@@ -16,7 +16,7 @@ import json
 import logging
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict, cast
 
 import numpy as np
 import pandas as pd
@@ -48,6 +48,98 @@ RECORD_FIELDS = ("wall_time_s", "np", "resumed", "t_offset")
 OBSERVABLES = TABLE_SERIES
 
 
+class Measured(TypedDict):
+    """How a run measured until steady went (:func:`measurement_of`)."""
+
+    t_run: float
+    t_max: float
+    stopped: str
+    reason: str
+    extensions: int
+
+
+class Summary(TypedDict, total=False):
+    """summary.json: one schema for every run, sweep step and analysed run (written and read
+    by this module). Each observable of :data:`OBSERVABLES` comes as ``X``, ``X_err`` and
+    ``X_tau``; a number a run cannot define is null, with its reason in ``null_reasons``."""
+
+    # the scene's numbers, and the window
+    N: int
+    C: float
+    L: float
+    gamma: float
+    a: float
+    Y: float
+    t_start: float | None
+    t_end: float
+    n_samples: int
+    # the averages
+    E: float | None
+    E_err: float | None
+    E_tau: float | None
+    KE: float | None
+    KE_err: float | None
+    KE_tau: float | None
+    E_el: float | None
+    E_el_err: float | None
+    E_el_tau: float | None
+    M: float | None
+    M_err: float | None
+    M_tau: float | None
+    abs_M: float | None
+    abs_M_err: float | None
+    abs_M_tau: float | None
+    order: float | None
+    order_err: float | None
+    order_tau: float | None
+    abs_order: float | None
+    abs_order_err: float | None
+    abs_order_tau: float | None
+    P_in: float | None
+    P_in_err: float | None
+    P_in_tau: float | None
+    P_diss: float | None
+    P_diss_err: float | None
+    P_diss_tau: float | None
+    n_contacts: float | None
+    n_contacts_err: float | None
+    n_contacts_tau: float | None
+    En: float | None
+    En_err: float | None
+    max_overlap: float
+    balance_residual: float | None
+    # the verdict (analysis/verdict.py) and the phase (analysis/steady.py)
+    steady: bool | None
+    steady_note: str
+    warnings: list[str]
+    failed: list[str]
+    too_short: list[str]
+    judged: list[str]
+    err_factor: float
+    autocorr_times: float | None
+    phase: str
+    phase_note: str
+    null_reasons: dict[str, str]
+    measured: Measured
+    # the run's record (run.json) and both identities
+    identity: str | None
+    analysis: str
+    wall_time_s: float
+    np: int
+    resumed: list[dict[str, Any]]
+    t_offset: float
+    # a sweep step's place in its chain, and the refined leg it belongs to (workflows/refine.py)
+    index: int
+    direction: str
+    value: float
+    refine_step: float
+    refine_chain: str
+    refine_folder: str
+    # a run LAMMPS stopped with an ERROR (analysis/pipeline.py)
+    crashed: bool
+    crash: str
+
+
 def measuring_window(df: pd.DataFrame, scene: Scene) -> pd.DataFrame:
     """The rows a run's averages are taken over. A run measured until steady cuts its
     transient where the data say it ended (analysis/steady.py :func:`transient_end`, on E
@@ -70,7 +162,7 @@ def measure_more(df: pd.DataFrame, scene: Scene) -> tuple[bool, float, str]:
     return needs_more(window["time"].to_numpy(float), table_series(window, OBSERVABLES))
 
 
-def measurement_of(df: pd.DataFrame, scene: Scene, extensions: int) -> dict[str, Any]:
+def measurement_of(df: pd.DataFrame, scene: Scene, extensions: int) -> Measured:
     """How long a run measured until steady ran, and why it stopped: ``steady`` (the window
     earned its verdict), ``cap`` (it reached run.t_max first) or ``no help`` (measuring
     longer cannot mend what failed), with the reason; ``extensions``: the chunks it was
@@ -78,8 +170,7 @@ def measurement_of(df: pd.DataFrame, scene: Scene, extensions: int) -> dict[str,
     enough, _, reason = measure_more(df, scene)
     t_run = float(df["time"].iloc[-1]) if len(df) else 0.0
     stopped = "steady" if enough else ("cap" if t_run >= scene.run.t_max * (1 - 1e-9) else "no help")
-    return {"t_run": t_run, "t_max": scene.run.t_max, "stopped": stopped, "reason": reason,
-            "extensions": extensions}
+    return Measured(t_run=t_run, t_max=scene.run.t_max, stopped=stopped, reason=reason, extensions=extensions)
 
 
 def steady_state(df: pd.DataFrame, t_equil: float) -> pd.DataFrame:
@@ -154,7 +245,7 @@ def window_averages(window: pd.DataFrame, *, driven: bool = False) -> dict[str, 
     return out
 
 
-def summarize(df: pd.DataFrame, scene: Scene) -> dict[str, Any]:
+def summarize(df: pd.DataFrame, scene: Scene) -> Summary:
     """The summary of a run's thermo table, for ``selfprop run``, sweep steps and resumed runs.
 
     ``balance_residual`` is the energy balance over the measuring window,
@@ -201,42 +292,42 @@ def analysis_hash() -> str:
     return source_hash(ANALYSIS_MODULES)
 
 
-def summary_of_run(df: pd.DataFrame, scene: Scene, record: dict[str, Any]) -> dict[str, Any]:
+def summary_of_run(df: pd.DataFrame, scene: Scene, record: dict[str, Any]) -> Summary:
     """The summary of a finished run, from its thermo table, its scene and its record
     (run.json): :func:`summarize` over the rows (their clock shifted to start at 0 when the
     run continued another, ``t_offset``), the record's fields, and both identities."""
     t_offset = record.get("t_offset")
     rows = df.assign(time=df["time"] - t_offset) if t_offset is not None else df
-    out = summarize(rows, scene)
+    out: dict[str, Any] = dict(summarize(rows, scene))
     if scene.run.until_steady:
         out["measured"] = measurement_of(rows, scene, len(record.get("extended", [])))
     out.update({k: record[k] for k in RECORD_FIELDS if k in record})
     out.update(record.get("extra") or {})
     out["identity"] = record.get("identity")
     out["analysis"] = analysis_hash()
-    return out
+    return cast(Summary, out)
 
 
-def load_summary(directory: str | Path) -> dict[str, Any] | None:
+def load_summary(directory: str | Path) -> Summary | None:
     """summary.json of a run directory as written (None when missing or unreadable)."""
     try:
         data = json.loads((Path(directory) / SUMMARY).read_text())
     except (OSError, ValueError):
         return None
-    return data if isinstance(data, dict) else None
+    return cast(Summary, data) if isinstance(data, dict) else None
 
 
-def write_summary(directory: str | Path, summary: dict[str, Any]) -> None:
-    write_json(Path(directory) / SUMMARY, summary)
+def write_summary(directory: str | Path, summary: Summary) -> None:
+    write_json(Path(directory) / SUMMARY, dict(summary))
 
 
-def is_current(summary: dict[str, Any] | None, record: dict[str, Any]) -> bool:
+def is_current(summary: Summary | None, record: dict[str, Any]) -> bool:
     """Whether a run's summary.json is the current analysis of the run ``record`` describes."""
     return summary is not None and summary.get("identity") == record.get("identity") \
         and summary.get("analysis") == analysis_hash()
 
 
-def current_summary(directory: str | Path, scene: Scene, record: dict[str, Any]) -> tuple[dict[str, Any], bool]:
+def current_summary(directory: str | Path, scene: Scene, record: dict[str, Any]) -> tuple[Summary, bool]:
     """The summary of the finished run in ``directory`` (``record``: its run.json) under
     the current analysis, and whether it had to be derived now: a summary of another run
     or of another analysis, or none (a run killed after its record), is recomputed from

@@ -18,6 +18,7 @@ if TYPE_CHECKING:
     import pandas as pd
     from matplotlib.figure import Figure
 
+    from selfprop.analysis.summary import Summary
     from selfprop.scene import Scene
     from selfprop.workflows.spec import SweepSpec
     from selfprop.workflows.sweep import SweepResult
@@ -30,7 +31,7 @@ class RunResult:
     table is read from thermo.parquet when first asked for."""
 
     directory: Path
-    summary: dict[str, Any]
+    summary: Summary
 
     @functools.cached_property
     def thermo(self) -> pd.DataFrame:

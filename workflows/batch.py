@@ -8,8 +8,8 @@ import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
+from selfprop.analysis.summary import Summary
 from selfprop.scene import Scene
 from selfprop.simulate import check_scene
 from selfprop.workflows.chain import OnStep, step_cost
@@ -24,12 +24,12 @@ class Job:
     template_dirs: tuple[Path, ...] = ()
 
 
-def _run_job(job: Job, tick: OnStep | None, force: bool) -> dict[str, Any]:
+def _run_job(job: Job, tick: OnStep | None, force: bool) -> Summary:
     return run_scene(job.scene, job.directory, template_dirs=list(job.template_dirs) or None, force=force)
 
 
 def run_scenes(jobs: Sequence[Job], *, workers: int | None = None, force: bool = False,
-               progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+               progress: Callable[[str], None] | None = None) -> list[Summary]:
     """Run (or reuse, selfprop/rundir.py) every job; return the summaries in the jobs' order.
     Every scene is checked before any runs, so a bad one costs nothing already computed.
     The costliest (disks x simulated time) start first, which balances the pool; a failing
@@ -40,7 +40,7 @@ def run_scenes(jobs: Sequence[Job], *, workers: int | None = None, force: bool =
     if workers is None:
         workers = default_workers()
     order = sorted(range(len(jobs)), key=lambda i: -step_cost(jobs[i].scene))
-    out: dict[int, dict[str, Any]] = {}
+    out: dict[int, Summary] = {}
     task = functools.partial(_run_job, force=force)
     for k, summary in run_tasks(task, [jobs[i] for i in order], workers=workers):
         i = order[k]

@@ -23,12 +23,13 @@ import re
 import shutil
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from selfprop.analysis.phase import clear_phase
+from selfprop.analysis.summary import Summary
 from selfprop.errors import RunError, SceneError
 from selfprop.files import write_json
 from selfprop.guards import preflight
@@ -184,7 +185,7 @@ def step_rundir(step: Step, directory: Path) -> RunDir:
                   writes=run_files(step.scene, final_restart=True, csv=False))
 
 
-def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: int = 1) -> dict[str, Any]:
+def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: int = 1) -> Summary:
     """One step of a chain: a complete run that starts from restart_in (or the data file)
     and ends with the restart file its successor starts from."""
     rel = None if restart_in is None else os.path.relpath(restart_in, directory)
@@ -202,7 +203,7 @@ def run_step(step: Step, directory: Path, restart_in: Path | None, *, np_ranks: 
 class ChainResult:
     identity: str
     point: dict[str, Any]
-    summaries: list[dict[str, Any]]
+    summaries: list[Summary]
     reused: int
     failure: str | None = None
     failed_dir: str | None = None
@@ -246,7 +247,7 @@ def _run_chain_locked(chain: Chain, force: bool, t0: float, on_step: OnStep | No
             if d.is_dir():
                 shutil.rmtree(d)
     prev: Path | None = chain.restart_in
-    out: list[dict[str, Any]] = []
+    out: list[Summary] = []
     reused = 0
     rerun = chain.stale
     skipped: set[int] = set()
@@ -280,7 +281,7 @@ def _run_chain_locked(chain: Chain, force: bool, t0: float, on_step: OnStep | No
                        skipped=sorted(skipped))
 
 
-def settled(leg: list[dict[str, Any]], direction: str, n: int) -> bool:
+def settled(leg: Sequence[Mapping[str, Any]], direction: str, n: int) -> bool:
     """Whether a leg (its steps so far, in order) has crossed its transition, the vortex
     appearing (up) or going (down), and its last ``n`` steps all lie clearly on the new
     side: |<order>| beyond the threshold by Z sigma (analysis/steady.py's rule, which leaves

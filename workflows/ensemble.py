@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from selfprop.analysis.seeds import QUANTITIES, aggregate
+from selfprop.analysis.summary import Summary
 from selfprop.errors import SceneError
 from selfprop.files import finite_or_null, write_json
 from selfprop.guards import preflight
@@ -101,8 +102,8 @@ def ensemble_files(directory: Path, scenes: Sequence[Scene]) -> set[str]:
 
 def run_ensemble(scene: Scene, directory: str | Path, k: int, *, np_ranks: int = 1,
                  template_dirs: list[Path] | None = None, force: bool = False,
-                 run: Callable[..., dict[str, Any]] | None = None,
-                 on_reuse: Callable[[int, dict[str, Any]], None] | None = None) -> dict[str, Any]:
+                 run: Callable[..., Summary] | None = None,
+                 on_reuse: Callable[[int, Summary], None] | None = None) -> dict[str, Any]:
     """Run the scene at K seeds in DIR/seed-S (each a RunDir: a finished run of the same
     identity is reused), aggregate them and write DIR/ensemble.json; return its content.
     Every seed's scene and directory is checked before the first run starts."""

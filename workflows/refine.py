@@ -33,7 +33,7 @@ from __future__ import annotations
 import json
 import math
 import statistics
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +41,7 @@ from typing import Any
 import pandas as pd
 
 from selfprop.analysis.phase import VORTEX_THRESHOLD, Transition, transition
+from selfprop.analysis.summary import Summary
 from selfprop.provenance import identity
 from selfprop.scene import scene_from_dict, set_dotted
 from selfprop.workflows.chain import RESTART_NAME, Chain, ChainResult, Step, chain_dirname, chain_label
@@ -85,7 +86,7 @@ def inside(lo_end: float, hi_end: float, step: float, direction: str) -> list[fl
         k += 1
 
 
-def _table(summaries: list[dict[str, Any]]) -> pd.DataFrame:
+def _table(summaries: Sequence[Mapping[str, Any]]) -> pd.DataFrame:
     """The steps as :func:`transition` reads them, without their verdicts: where to refine
     is where the leg's phase changes, and every step has a phase whether its window is
     steady or not (a fit over the few steady steps of a long-step sweep jumped between
@@ -99,7 +100,7 @@ def _point_without_seed(chain: Chain) -> tuple[tuple[str, str], ...]:
     return tuple(sorted((k, repr(v)) for k, v in chain.point.items() if k != "disks.seed"))
 
 
-def crossings(summaries: list[dict[str, Any]], threshold: float = VORTEX_THRESHOLD) -> dict[str, Transition]:
+def crossings(summaries: Sequence[Mapping[str, Any]], threshold: float = VORTEX_THRESHOLD) -> dict[str, Transition]:
     """The transitions a chain's legs found (by direction), over its steps so far: what the
     refinement brackets and what :func:`settled_by_seeds` compares across seeds. Each is a
     fit, so a level computes them once per chain for both."""
@@ -198,7 +199,7 @@ def run_refined(chains: list[Chain], *, force: bool = False, workers: int | None
                             on_result=on_result)
     merged = {r.identity: r for r in coarse}
     for r in coarse:
-        r.summaries = [{**s, "refine_step": 0.0} for s in r.summaries]
+        r.summaries = [Summary(**s, refine_step=0.0) for s in r.summaries]
     known = {c.identity: _known_of(c, merged[c.identity]) for c in chains}
     out = Refined(coarse)
     depth = max((len(c.refine) for c in chains), default=0)

@@ -19,6 +19,7 @@ from typing import Any
 import pandas as pd
 
 from selfprop.analysis.summary import (
+    Summary,
     current_summary,
     is_current,
     load_summary,
@@ -64,7 +65,7 @@ def until_steady(outcome: Outcome, rd: RunDir, scene: Scene, **extend_kw: Any) -
         outcome = extend(rd, scene, extra, **extend_kw)
 
 
-def summarized(outcome: Outcome, scene: Scene) -> dict[str, Any]:
+def summarized(outcome: Outcome, scene: Scene) -> Summary:
     """The summary of a core run's outcome: computed from its table for a run that just
     ran, the current one (re-derived where the analysis changed) for a reused run."""
     if outcome.reused:
@@ -81,7 +82,7 @@ def summarized(outcome: Outcome, scene: Scene) -> dict[str, Any]:
 
 def run_scene(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inprocess: bool = False,
               template_dirs: list[Path] | None = None, force: bool = False,
-              on_reuse: Callable[[dict[str, Any]], None] | None = None, progress: bool = False) -> dict[str, Any]:
+              on_reuse: Callable[[Summary], None] | None = None, progress: bool = False) -> Summary:
     """Render, run and summarise one scene in ``directory``; return the summary. A
     directory holding this identity's finished run is reused (``on_reuse(summary)`` is
     called); one holding anything else is refused unless ``force`` (selfprop.rundir).
@@ -99,7 +100,7 @@ def run_scene(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inproce
     return summary
 
 
-def run_in(rd: RunDir, scene: Scene, **kwargs: Any) -> dict[str, Any]:
+def run_in(rd: RunDir, scene: Scene, **kwargs: Any) -> Summary:
     """:func:`selfprop.simulate.simulate_in`, measured until steady where the scene asks
     for it, and the summary of what it ran (or found)."""
     outcome = simulate_in(rd, scene, **kwargs)
@@ -109,7 +110,7 @@ def run_in(rd: RunDir, scene: Scene, **kwargs: Any) -> dict[str, Any]:
     return summarized(outcome, scene)
 
 
-def finished_summary(rd: RunDir, scene: Scene) -> dict[str, Any] | None:
+def finished_summary(rd: RunDir, scene: Scene) -> Summary | None:
     """The current summary of this identity's finished run in ``rd``, or None."""
     record = rd.finished()
     if record is None:
@@ -118,13 +119,13 @@ def finished_summary(rd: RunDir, scene: Scene) -> dict[str, Any] | None:
 
 
 def resume_run(directory: str | Path, *, np_ranks: int = 1, inprocess: bool = False,
-               progress: bool = False) -> dict[str, Any]:
+               progress: bool = False) -> Summary:
     """Continue a killed run (selfprop.simulate.resume); return the summary of the whole run."""
     scene, outcome = resume(directory, np_ranks=np_ranks, inprocess=inprocess, progress=progress)
     return summarized(outcome, scene)
 
 
-def load_run_summary(directory: str | Path) -> dict[str, Any] | None:
+def load_run_summary(directory: str | Path) -> Summary | None:
     """The current summary of the finished run in ``directory`` (re-derived where the
     analysis changed), or None when it holds no finished selfprop run."""
     d = Path(directory)
@@ -138,7 +139,7 @@ def load_run_summary(directory: str | Path) -> dict[str, Any] | None:
 
 
 def extend_run(directory: str | Path, t_extra: float, *, np_ranks: int = 1, progress: bool = False,
-               key: str = "--extend") -> dict[str, Any]:
+               key: str = "--extend") -> Summary:
     """Measure the finished run in ``directory`` ``t_extra`` time units longer, in place
     (selfprop.simulate.extend: it needs the run's final restart file); return the summary
     of the whole, longer run. The run keeps its identity."""

@@ -16,7 +16,7 @@ import shlex
 import subprocess
 import sys
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -165,7 +165,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_summary(summary: dict[str, Any], out: Path) -> None:
+def _print_summary(summary: Mapping[str, Any], out: Path) -> None:
     """The run's numbers on stdout, its verdict's warnings on stderr (as log records)."""
     kinetic = () if "E" in summary else ("KE", "KE_err")  # a run without the contact tally has no E
     keys = ("N", "C", "gamma", "a", "E", "E_err", *kinetic, "abs_M", "abs_M_err", "order", "order_err", "phase",

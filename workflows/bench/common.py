@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from selfprop.deck import render_deck
+from selfprop.errors import RunError
 from selfprop.initial import State, make_state, write_data_file
 from selfprop.layout import DATA_NAME, DECK_NAME
 from selfprop.mapping import to_lammps
@@ -125,7 +126,10 @@ def steady_speed(workdir: Path, t_equil: float = 20.0, t_measure: float = 10.0) 
         "contact": {"gamma": 1.0}, "drive": {"a": 1.0}, "run": {"t_equil": t_equil, "t_measure": t_measure},
     })
     s = run_scene(scene, workdir / "steady")
-    return math.sqrt(2.0 * s["KE"] / (scene.N * scene.disks.m))
+    ke = s.get("KE")
+    if ke is None:
+        raise RunError(f"the steady gas in {workdir / 'steady'} gave no kinetic energy: {s.get('null_reasons')}")
+    return math.sqrt(2.0 * ke / (scene.N * scene.disks.m))
 
 
 def start(name: str) -> dict[str, Any]:

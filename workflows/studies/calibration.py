@@ -24,7 +24,7 @@ from __future__ import annotations
 import copy
 import math
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +42,7 @@ from selfprop.analysis.stats import (
     mean_with_error,
     raw_error,
 )
+from selfprop.analysis.summary import Summary
 from selfprop.analysis.verdict import drift_warning, judge, table_series
 from selfprop.ownership import Kind, owning
 from selfprop.scene import scene_from_dict
@@ -222,7 +223,7 @@ def sem_of_length(x: np.ndarray, n: int) -> float:
     return math.sqrt(float(x.var()) / n * (1 + 2 * np.sum((1 - k / n) * rho[1 : w + 1])))
 
 
-def run_summaries(scene: dict[str, Any], seeds: Sequence[int], out: Path) -> list[dict[str, Any]]:
+def run_summaries(scene: dict[str, Any], seeds: Sequence[int], out: Path) -> list[Summary]:
     """``selfprop run`` of one scene at each seed (one LAMMPS process at a time)."""
     rows = []
     for s in seeds:
@@ -232,7 +233,7 @@ def run_summaries(scene: dict[str, Any], seeds: Sequence[int], out: Path) -> lis
     return rows
 
 
-def seed_ratios(summaries: list[dict[str, Any]], quantities: Sequence[str] = ("E", "abs_M", "order"),
+def seed_ratios(summaries: Sequence[Mapping[str, Any]], quantities: Sequence[str] = ("E", "abs_M", "order"),
                 fold_order: bool = False) -> pd.DataFrame:
     """For each quantity: the across-seed standard deviation of the run means, the rms of the
     within-run errors, and their ratio (1 when the within-run error is right). With

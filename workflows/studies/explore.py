@@ -32,7 +32,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -121,7 +121,7 @@ def drive_scene(gamma: float, seed: int, noise: float = 0.0, c_star: float | Non
     return scene(drive_name(gamma, seed, noise, c_star), updates)
 
 
-def _verdict(s: dict[str, Any]) -> dict[str, Any]:
+def _verdict(s: Mapping[str, Any]) -> dict[str, Any]:
     """What a table row needs of a run's summary: its values with errors and its verdict."""
     keys = ("N", "phase", "steady", "order", "order_err", "abs_order", "En", "En_err", "E", "E_err", "t_start",
             "t_end")
@@ -169,7 +169,9 @@ def rectangles(out: Path, workers: int | None, force: bool, progress: Progress) 
     rows = []
     for (aspect, seed), sc, s in zip(keys, scenes, summaries, strict=True):
         frames = pd.read_csv(out / "analysis" / sc.name / "frames.csv")
-        rows.append({"aspect": aspect, "seed": seed, **_verdict(s), **vortex_fractions(frames, s["t_start"])})
+        t_start = s.get("t_start")
+        rows.append({"aspect": aspect, "seed": seed, **_verdict(s),
+                     **vortex_fractions(frames, math.nan if t_start is None else t_start)})
     lines = ["| aspect | seed | N | phase | order | En | frames with 0 / 1 / 2 / ≥3 vortices | median count "
              "| failed checks |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:

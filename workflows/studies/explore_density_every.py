@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +59,7 @@ def scene_dict(phase: str, every: int, seed: int, t_equil: float, t_measure: flo
     return d
 
 
-def mean_factor(directory: Path, summary: dict[str, Any]) -> float:
+def mean_factor(directory: Path, summary: Mapping[str, Any]) -> float:
     """The mean f over the summary's window, from fmean.txt (step, sum of f)."""
     rows = np.loadtxt(directory / "fmean.txt", ndmin=2)
     dt = summary["t_end"] / rows[-1, 0]
@@ -80,7 +80,8 @@ def run_all(directory: Path, every: Sequence[int], seeds: Sequence[int], *, t_eq
     jobs = [Job(sc, directory / sc.name, (templates,)) for sc in scenes]
     summaries = run_scenes(jobs, workers=workers, force=force, progress=progress)
     rows = []
-    for (phase, k, seed), job, s in zip(keys, jobs, summaries, strict=True):
+    for (phase, k, seed), job, summary in zip(keys, jobs, summaries, strict=True):
+        s: Mapping[str, Any] = summary  # read by the names of QUANTITIES
         row = {"phase": phase, "every": k, "seed": seed, "steady": bool(s["steady"]),
                "state": s["phase"], "f_mean": mean_factor(job.directory, s)}
         row.update({q: s[q] for q in QUANTITIES if q != "f_mean"})

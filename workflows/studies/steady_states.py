@@ -19,6 +19,7 @@ import pandas as pd
 
 from selfprop import mapping
 from selfprop.analysis.balance import energy_balance
+from selfprop.analysis.summary import Summary
 from selfprop.analysis.verdict import exclusion_note, judge_table
 from selfprop.deck import render_deck
 from selfprop.errors import RunError
@@ -81,7 +82,7 @@ def balance_residual(df: pd.DataFrame, n_blocks: int = 5) -> tuple[float, float]
     return total.residual, sig
 
 
-def continuation(start_dir: Path, start_summary: dict[str, Any], scene: Scene, directory: Path) -> Path:
+def continuation(start_dir: Path, start_summary: Summary, scene: Scene, directory: Path) -> Path:
     """Run ``scene`` from start_dir's final restart file in a run directory of its own,
     whose identity names the run it continues; reused when finished. Returns its path."""
     rd = RunDir(directory, identity({"scene": physics_of(scene), "continues": start_summary["identity"]}),

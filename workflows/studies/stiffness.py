@@ -88,7 +88,10 @@ def transition_runs(directory: Path, cfg: StudyConfig = FULL, st: StiffnessConfi
                                  "steady": False, "failed": ["run"], "error": str(exc).splitlines()[0]})
                     say(f"transition Y={Y:g} gamma={scene.contact.gn:.4g} seed {seed}: stopped ({rows[-1]['error']})")
                     continue
-                order = Estimate(float(s["order"]), float(s["order_err"]), float(s["order_tau"]),
+                def num(x: float | None) -> float:
+                    return math.nan if x is None else float(x)
+
+                order = Estimate(num(s.get("order")), num(s.get("order_err")), num(s.get("order_tau")),
                                  int(s["n_samples"]))
                 rows.append({**row, "order": s["order"], "order_err": s["order_err"],
                              "phase_rule": classify_phase(order), "steady": bool(s["steady"]),
