@@ -40,6 +40,9 @@ class Kind:
 
     name: str
     owns: Callable[[str], bool]
+    #: the folders the command writes its runs into: claimed before it starts, so that the
+    #: rerun of a command killed half-way finds them its own
+    first: tuple[str, ...] = ()
 
 
 def _bookkeeping(name: str) -> bool:
@@ -153,6 +156,8 @@ def owning(directory: Path, kind: Kind, *, force: bool = False, key: str = "-o")
     it stops half-way (a rerun may then replace it)."""
     check_folder(directory, kind, kind.owns, force=force, key=key)
     before = set(entries(directory)) if directory.is_dir() else set()
+    if kind.first:
+        claim(directory, kind, kind.first)
     try:
         yield
     finally:

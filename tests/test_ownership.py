@@ -115,3 +115,20 @@ def test_a_portable_deck_into_a_finished_run_is_refused(scene: Path, tmp_path: P
     assert cli.main(["deck", str(scene), "-o", str(out), "--portable"]) == 2
     assert "whose deck is not the portable one; write the portable deck to another directory" in one_error(capsys)
     assert files(out) == before
+
+
+def test_a_study_killed_half_way_finds_its_run_folders_its_own(tmp_path: Path) -> None:
+    """The folders a study writes its runs into are recorded before it starts: a kill
+    (which runs no cleanup) leaves them claimed, so the rerun resumes instead of refusing."""
+    import json
+
+    from selfprop.ownership import check_folder, owning
+    from selfprop.workflows.studies.reproduce import REPRODUCTION
+
+    out = tmp_path / "repro"
+    with owning(out, REPRODUCTION):
+        (out / "runs").mkdir()
+        # as if killed here: what the manifest says now is all a rerun would find
+        claimed = json.loads((out / MANIFEST).read_text())
+    assert claimed == {"kind": "reproduction", "files": ["runs"]}
+    assert check_folder(out, REPRODUCTION, REPRODUCTION.owns) == {"runs"}

@@ -34,10 +34,13 @@ from selfprop.ownership import Kind
 NAMES = ("drivers", "scaling", "mpi", "sweep", "rsa", "tuning", "analysis")
 
 
+#: the benchmarks' case folders
+BENCH_FOLDERS = ("steady", "drivers", "mpi", "scaling", "overhead", "sweep", "quick-sample", "tuning", "analysis")
+
+
 def _bench_owns(name: str) -> bool:
-    return name in {"bench.json", "bench.md", "steady", "drivers", "mpi", "scaling", "overhead", "sweep",
-                    "quick-sample", "tuning", "analysis"} or re.fullmatch(r"w[0-9]+-r[0-9]+", name) is not None
+    return name in {"bench.json", "bench.md", *BENCH_FOLDERS} or re.fullmatch(r"w[0-9]+-r[0-9]+", name) is not None
 
 
 #: a benchmark's folder (``selfprop bench -o DIR``): its case folders and its figures
-BENCH = Kind("benchmark", _bench_owns)
+BENCH = Kind("benchmark", _bench_owns, first=BENCH_FOLDERS)

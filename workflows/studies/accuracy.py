@@ -246,11 +246,12 @@ def rule_text(rule: dict[str, dict[str, Any]], tol: float) -> str:
 
 
 #: the accuracy study's folder, which the stiffness study shares (selfprop.ownership)
+ACCURACY_FOLDERS = ("collisions", "states", "cost", "paired", "transition")
 ACCURACY = Kind("accuracy study", lambda name: name in (
-    "collisions", "states", "cost", "paired", "transition", "accuracy.csv", "accuracy.md", "accuracy.png",
-    "accuracy.pdf", "collisions.csv", "states.csv", "paired.csv", "paired_runs.csv", "paired_divergence.csv",
-    "accuracy.json", "stiffness.csv", "stiffness_runs.csv", "transition.csv", "transition_bracket.csv",
-    "hard_disk_fit.csv", "stiffness.md"))
+    *ACCURACY_FOLDERS, "accuracy.csv", "accuracy.md", "accuracy.png", "accuracy.pdf", "collisions.csv",
+    "states.csv", "paired.csv", "paired_runs.csv", "paired_divergence.csv", "accuracy.json", "stiffness.csv",
+    "stiffness_runs.csv", "transition.csv", "transition_bracket.csv", "hard_disk_fit.csv", "stiffness.md"),
+    first=ACCURACY_FOLDERS)
 
 
 def run_study(directory: str | Path, cfg: StudyConfig = FULL, *, jobs: int = 1,

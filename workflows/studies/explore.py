@@ -330,7 +330,7 @@ RUNNERS: dict[str, Callable[[Path, int | None, bool, Progress], dict[str, Any]]]
 #: why a number of an exploration's JSON is null
 NOT_MEASURED = "not measured: too few runs or seeds give it"
 #: an exploration's folder: one folder per section, and the page's record (selfprop.ownership)
-EXPLORATION = Kind("exploration", lambda name: name in ("explore.json", "explore.md", *SECTIONS))
+EXPLORATION = Kind("exploration", lambda name: name in ("explore.json", "explore.md", *SECTIONS), first=SECTIONS)
 
 
 def explore(out: str | Path, sections: Sequence[str] = SECTIONS, *, workers: int | None = None, force: bool = False,

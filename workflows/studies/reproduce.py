@@ -255,7 +255,7 @@ REPORT_NULL_REASONS = {
 
 #: a reproduction's folder: its runs, figures and report (selfprop.ownership)
 REPRODUCTION = Kind("reproduction", lambda name: name in ("runs", "report.json", "report.md")
-                    or re.fullmatch(r"fig[0-9][-\w]*\.(png|pdf|gif|mp4)", name) is not None)
+                    or re.fullmatch(r"fig[0-9][-\w]*\.(png|pdf|gif|mp4)", name) is not None, first=("runs",))
 
 
 def reproduce(mode: str, out: str | Path, *, force: bool = False, workers: int | None = None,

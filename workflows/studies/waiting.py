@@ -62,7 +62,8 @@ JSON_NAME = "waiting.json"
 FIGURE_NAME = "waiting"
 #: what DIR may hold without --force (the lock file is rundir's)
 #: the study's folder: the sweeps' runs, waiting.json and the figure (selfprop.ownership)
-WAITING = Kind("waiting study", lambda name: name in ("runs", JSON_NAME, f"{FIGURE_NAME}.png", f"{FIGURE_NAME}.pdf"))
+WAITING = Kind("waiting study", lambda name: name in ("runs", JSON_NAME, f"{FIGURE_NAME}.png", f"{FIGURE_NAME}.pdf"),
+               first=("runs",))
 
 
 def sweep_name(t_step: float) -> str:
