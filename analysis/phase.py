@@ -541,6 +541,57 @@ def state_equation(table: pd.DataFrame, n_boot: int = 2000, seed: int = 12345,
                          C0_stat, C0_sys, sel.n_excluded, sel.excluded, sel.steady_only, p)
 
 
+def state_equation_ranges(table: pd.DataFrame, n_boot: int = 400) -> list[dict[str, Any]]:
+    """The straight line fitted over C up to each upper end of the grid (three packing
+    fractions at least): C0, its error and chi2/dof against the range, which shows where the
+    line holds and how far C0 moves with the range fitted."""
+    rows = state_equation_rows(table).rows
+    grid = sorted(rows["C"].round(2).unique())
+    out = []
+    for c_max in grid[2:]:
+        try:
+            fit = state_equation(table[table["C"].round(2) <= c_max], n_boot=n_boot)
+        except ValueError:
+            continue
+        out.append({"C_max": float(c_max), "C0": fit.C0, "C0_err": fit.C0_err, "chi2_dof": fit.chi2_dof,
+                    "p_value": fit.p_value, "n_runs": fit.n_runs})
+    return out
+
+
+def line_range(ranges: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The widest range of :func:`state_equation_ranges` over which the line describes its
+    points within their errors (p-value of chi2 >= P_MISFIT); None where none does."""
+    good = [r for r in ranges if math.isfinite(r["p_value"]) and r["p_value"] >= P_MISFIT]
+    return max(good, key=lambda r: r["C_max"]) if good else None
+
+
+def henderson_g(C: np.ndarray | float) -> np.ndarray:
+    """The pair correlation at contact of hard disks at packing fraction C (Henderson 1975):
+    g(2R) = (1 - 7C/16) / (1 - C)^2."""
+    c = np.asarray(C, dtype=float)
+    return (1.0 - 7.0 * c / 16.0) / (1.0 - c) ** 2
+
+
+def enskog_fit(table: pd.DataFrame) -> dict[str, Any]:
+    """The kinetic theory with the collision rate enhanced by the pair correlation at contact
+    (Enskog): the mean free path goes as R / (C g(2R)), so En = A / (C g(C)) with
+    Henderson's g, one parameter, over the same runs and errors as the straight line.
+    chi2/dof of both over the whole range, to say which describes En(1/C)."""
+    t = state_equation_rows(table).rows
+    if len(t) < 3:
+        return {"n_runs": len(t), "A": math.nan, "A_err": math.nan, "chi2_dof": math.nan, "line_chi2_dof": math.nan}
+    C = t["C"].to_numpy(float)
+    y = t["En"].to_numpy(float)
+    w = 1.0 / state_equation_errors(t) ** 2
+    f = 1.0 / (C * henderson_g(C))
+    A = float(np.sum(w * y * f) / np.sum(w * f * f))
+    chi2 = float(np.sum(w * (y - A * f) ** 2)) / max(len(t) - 1, 1)
+    A_err = float(math.sqrt(max(chi2, 1.0) / np.sum(w * f * f)))
+    _, _, line_chi2 = _wfit(1.0 / C, y, w)
+    return {"n_runs": len(t), "A": A, "A_err": A_err, "chi2_dof": chi2, "line_chi2_dof": line_chi2,
+            "C_range": [float(C.min()), float(C.max())]}
+
+
 def state_equation_residuals(table: pd.DataFrame, fit: StateEquation,
                              c_min: float = STATE_EQUATION_C_MIN) -> pd.DataFrame:
     """The fitted runs with the line's value and the pull (En - line) / err of each, in the

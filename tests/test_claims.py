@@ -103,3 +103,29 @@ def test_what_a_grid_cannot_decide_is_not_resolved() -> None:
         "verdict"] == UNRESOLVED
     assert wall_density({"snapshots": []})["verdict"] == UNRESOLVED
     assert scaling({"scaling_law": {"up": None}}, "")["verdict"] == UNRESOLVED
+
+
+def test_the_state_equation_over_its_range_and_the_enskog_form() -> None:
+    """A state equation that is a straight line up to C = 0.45 and bends above: the widest
+    range where the line holds is C <= 0.45 with its C0; En following Henderson's Enskog
+    form exactly is fitted by it with chi2/dof ~ 0."""
+    import pandas as pd
+
+    from selfprop.analysis.phase import enskog_fit, henderson_g, line_range, state_equation_ranges
+
+    rows = []
+    for k, C in enumerate((0.15, 0.25, 0.35, 0.45, 0.6, 0.7)):
+        line = 10.0 * (1 / C - 1 / 0.82)
+        en = line if C <= 0.45 else line * (1 + 4 * (C - 0.45))  # bends above 0.45
+        for j in range(4):
+            rows.append({"phase": "disordered", "a": 1.0, "C": C, "En": en * (1 + 0.004 * (j - 1.5)), "En_err": 0.5,
+                         "L": 15.0, "Y": 1e5, "gamma": 1.0 + j, "direction": "up", "index": j, "E": k * 10 + j,
+                         "chain": f"c{k}-{j}", "steady": True})
+    t = pd.DataFrame(rows)
+    ranges = state_equation_ranges(t, n_boot=50)
+    holds = line_range(ranges)
+    assert holds is not None and holds["C_max"] == 0.45 and holds["C0"] == pytest.approx(0.82, abs=0.01)
+    assert ranges[-1]["p_value"] < 0.01  # over the whole range the line fails
+    g = 3.0 / (t["C"] * henderson_g(t["C"]))
+    fit = enskog_fit(t.assign(En=g, E=range(len(t))))
+    assert fit["A"] == pytest.approx(3.0, rel=1e-6) and fit["chi2_dof"] < 1e-6

@@ -72,25 +72,41 @@ def energy_scaling(r: dict[str, Any]) -> dict[str, Any]:
 
 
 def state_equation(r: dict[str, Any]) -> dict[str, Any]:
-    """The straight line En = A(1/C - k) and its zero C0 = 1/k against the study's 0.82 ± 0.01."""
+    """The straight line En = A(1/C - k) and its zero C0 = 1/k against the study's 0.82 ± 0.01:
+    C0 from the widest range of C over which the line describes its points (where the
+    report gives that range), else from the fit over every run; beside it the Enskog form
+    with Henderson's g over the whole range."""
     se = r.get("state_equation") or {}
-    c0, err, chi2 = _num(r.get("C0")), _num(r.get("C0_err")), _num(se.get("chi2_dof"))
+    lr = r.get("state_equation_line_range")
+    en = r.get("state_equation_enskog") or {}
     statement = f"En falls on one straight line in 1/C; C0 = {C0_STUDY:g} ± {C0_STUDY_ERR:g}"
-    measured = f"C0 = {_pm(c0, err, 3)}, chi2/dof = {chi2:.3g} over {se.get('n_runs', 0)} runs"
+    enskog = (f"; Enskog-Henderson chi2/dof = {_num(en.get('chi2_dof')):.3g} against the line's "
+              f"{_num(en.get('line_chi2_dof')):.3g} over C = {en['C_range'][0]:.2g}-{en['C_range'][1]:.2g}"
+              if en.get("C_range") else "")
+    if lr is not None:
+        c0, err, chi2 = _num(lr["C0"]), _num(lr["C0_err"]), _num(lr["chi2_dof"])
+        every = _pm(_num(r.get("C0")), _num(r.get("C0_err")), 3)
+        measured = (f"C0 = {_pm(c0, err, 3)} over C <= {lr['C_max']:g}, where the line holds (chi2/dof = "
+                    f"{chi2:.3g}, {lr['n_runs']} runs); over every run {every}, chi2/dof = "
+                    f"{_num(se.get('chi2_dof')):.3g}" + enskog)
+    else:
+        c0, err, chi2 = _num(r.get("C0")), _num(r.get("C0_err")), _num(se.get("chi2_dof"))
+        measured = f"C0 = {_pm(c0, err, 3)}, chi2/dof = {chi2:.3g} over {se.get('n_runs', 0)} runs" + enskog
     if not math.isfinite(c0) or not math.isfinite(err):
         return _row("state equation", statement, measured, UNRESOLVED, "no fit of the state equation", "fig2")
-    if math.isfinite(chi2) and chi2 > CHI2_DOF_MAX:
+    if lr is None and math.isfinite(chi2) and chi2 > CHI2_DOF_MAX:
         return _row("state equation", statement, measured, REFUTED,
-                    f"the straight line does not describe the points (chi2/dof = {chi2:.3g} > {CHI2_DOF_MAX:g})",
-                    "fig2")
+                    f"the straight line describes no range of three packing fractions (chi2/dof = {chi2:.3g} over "
+                    "all)", "fig2")
     z = abs(c0 - C0_STUDY) / math.hypot(err, C0_STUDY_ERR)
+    where = f" over C <= {lr['C_max']:g}" if lr is not None else ""
     if z <= Z_AGREE:
-        return _row("state equation", statement, measured, CONFIRMED, f"C0 agrees with the study's ({z:.1f} sigma)",
-                    "fig2")
+        return _row("state equation", statement, measured, CONFIRMED,
+                    f"the line holds{where}, and its C0 agrees with the study's ({z:.1f} sigma)", "fig2")
     if z > Z_REFUTE:
-        return _row("state equation", statement, measured, REFUTED, f"C0 differs from the study's by {z:.1f} sigma",
-                    "fig2")
-    return _row("state equation", statement, measured, UNRESOLVED, f"C0 lies {z:.1f} sigma from the study's",
+        return _row("state equation", statement, measured, REFUTED,
+                    f"the line holds{where}, but its C0 differs from the study's by {z:.1f} sigma", "fig2")
+    return _row("state equation", statement, measured, UNRESOLVED, f"C0{where} lies {z:.1f} sigma from the study's",
                 "fig2")
 
 

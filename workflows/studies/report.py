@@ -338,6 +338,28 @@ def gamma_c_table(records: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def state_range_lines(ranges: list[dict[str, Any]], holds: dict[str, Any] | None,
+                      enskog: dict[str, Any] | None) -> list[str]:
+    """C0 against the upper end of the fitted range, where the line holds, and the Enskog form."""
+    if not ranges:
+        return []
+    out = ["The line fitted up to each upper end of C (how far C0 moves with the range, and where the line "
+           "describes its points: p-value of chi2 >= 0.01):", "",
+           "| C up to | C0 | chi2/dof | runs |", "|---|---|---|---|"]
+    out += [f"| {x['C_max']:g} | {_f(x['C0'])} ± {_f(x['C0_err'])} | {_f(x['chi2_dof'], 2)} | {x['n_runs']} |"
+            for x in ranges]
+    out += ["", (f"The line holds up to C = {holds['C_max']:g}: C0 = {_f(holds['C0'])} ± {_f(holds['C0_err'])}."
+                 if holds else "The line describes no range of three packing fractions within its errors.")]
+    if enskog and math.isfinite(enskog.get("chi2_dof", math.nan)):
+        out += ["", f"The Enskog form En = A/(C g(C)), g Henderson's pair correlation of hard disks at contact "
+                f"(1 - 7C/16)/(1 - C)^2, one parameter over the same {enskog['n_runs']} runs: A = "
+                f"{_f(enskog['A'], 2)} ± {_f(enskog['A_err'], 2)}, chi2/dof = {_f(enskog['chi2_dof'], 2)}, against "
+                f"{_f(enskog['line_chi2_dof'], 2)} for the straight line: the "
+                + ("straight line" if enskog["line_chi2_dof"] <= enskog["chi2_dof"] else "Enskog form")
+                + " describes En(1/C) better over this range."]
+    return [*out, ""]
+
+
 def claims_table(rows: list[dict[str, Any]]) -> list[str]:
     """The study's claims first (workflows/studies/claims.py): statement, value, verdict, figure."""
     if not rows:
@@ -423,6 +445,8 @@ def report_markdown(r: dict[str, Any]) -> str:
         f"**C0 = {_f(r['C0'])} ± {_f(r['C0_err'])}** (bootstrap over runs {_f(se['C0_stat'])} and jackknife over "
         f"the packing fractions {_f(se['C0_sys'])}, in quadrature), chi2/dof = {_f(se['chi2_dof'], 2)}.{excl}",
         "",
+        *state_range_lines(r.get("state_equation_ranges") or [], r.get("state_equation_line_range"),
+                           r.get("state_equation_enskog")),
         "## Figure 3: kinetic momentum",
         "![fig3](fig3.png)",
         "",

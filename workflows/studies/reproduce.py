@@ -42,14 +42,17 @@ from selfprop.analysis.phase import (
     VORTEX_THRESHOLD,
     add_phases,
     ensemble_transitions,
+    enskog_fit,
     grid_of,
     grid_value,
+    line_range,
     local_exponents,
     loglog_slope,
     scaling_law,
     scaling_law_in_range,
     seed_means,
     state_equation,
+    state_equation_ranges,
     state_equation_residuals,
     transitions,
 )
@@ -430,6 +433,9 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
                                                           ignore_index=True))
     report["state_equation"] = fit.to_dict()
     report["C0"], report["C0_err"] = fit.C0, fit.C0_err
+    report["state_equation_ranges"] = state_equation_ranges(allruns)
+    report["state_equation_line_range"] = line_range(report["state_equation_ranges"])
+    report["state_equation_enskog"] = enskog_fit(allruns)
     resid = state_equation_residuals(allruns, fit)
     report["state_equation_residuals"] = residuals_by_C(resid)
     report["figures"]["fig2"] = fig2_state(allruns, fit, resid, out, formats=plan.formats)
