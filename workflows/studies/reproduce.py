@@ -142,6 +142,9 @@ SEEDS = [1, 2, 3]
 SETTLE = 2
 #: the hysteresis chains' drive beyond the phase diagram's a (fig1's third branch, fig3)
 HYSTERESIS_A_ONLY = 5.0
+#: the full reproduction's packing fractions about the lines' minimum (besides 0.45 and 0.6
+#: of the phase diagram's grid): every 0.05 from 0.45 to 0.75
+MINIMUM_CS = [0.5, 0.55, 0.65, 0.7, 0.75]
 #: the quick reproduction's other box sizes (beside L = 15): smaller than the study's 20
 #: and 25, so that the claim "the larger the box, the lower gamma_c" fits in its budget
 QUICK_BOXES = [10.0, 20.0]
@@ -186,6 +189,11 @@ def make_plan(mode: str) -> Plan:
                            ("phase_dense", dense, [C for C in Cs_all if C > RSA_C_MAX])):
         plan.sweeps[name] = SweepSpec(name, base, {"box.L": Ls, "disks.C": Cs, "drive.a": As, "disks.seed": SEEDS},
                                       "contact.gamma", coarse, "up_down", refine=list(REFINE), settle=SETTLE)
+    if not quick:
+        # the lines' minimum resolved: C every 0.05 about it at the study's box sizes, a = 1
+        plan.sweeps["phase_minimum"] = SweepSpec(
+            "phase_minimum", dense, {"box.L": Ls, "disks.C": MINIMUM_CS, "drive.a": [1.0], "disks.seed": SEEDS},
+            "contact.gamma", coarse, "up_down", refine=list(REFINE), settle=SETTLE)
     if quick:
         plan.sweeps["phase_boxes"] = SweepSpec("phase_boxes", base_scene(),
                                                {"box.L": QUICK_BOXES, "disks.C": [0.45], "drive.a": As,
