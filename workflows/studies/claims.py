@@ -249,16 +249,18 @@ def minimum_claim(mins: Sequence[dict[str, Any]], protocol: str) -> dict[str, An
 def scaling(r: dict[str, Any], protocol: str) -> dict[str, Any]:
     """gamma_c ~ 1/(L^2 C^2): the exponents of the law fitted where the local exponents are constant."""
     statement = "gamma_c ~ 1/(L^2 C^2) for C < 0.6"
-    laws = {d: law for d, law in (r.get("scaling_law") or {}).items() if law}
+    # fitted over C < 0.6 where the report gives that fit (the study's range), else over every C
+    dilute = "scaling_law_dilute" in r
+    laws = {d: law for d, law in (r.get("scaling_law_dilute" if dilute else "scaling_law") or {}).items() if law}
     if not laws:
         return _row("gamma_c ~ 1/(L^2 C^2)", statement, "n/a", UNRESOLVED,
                     "no range of constant local exponents to fit the law over", "fig7", protocol)
     parts, verdicts = [], []
-    ranges = r.get("scaling_law_ranges") or {}
+    ranges = r.get("scaling_law_dilute_ranges" if dilute else "scaling_law_ranges") or {}
     for d, law in sorted(laws.items()):
         a, ae, b, be = (_num(law.get(k)) for k in ("alpha", "alpha_err", "beta", "beta_err"))
         rng = ranges.get(d) or {}
-        where = ", ".join(f"{k} {v[0]:g}-{v[1]:g}" for k, v in rng.items() if isinstance(v, list | tuple)) \
+        where = ", ".join(f"{k} {v['lo']:.3g}-{v['hi']:.3g}" for k, v in rng.items() if isinstance(v, dict)) \
             if isinstance(rng, dict) else ""
         parts.append(f"{d}: alpha = {_pm(a, ae)}, beta = {_pm(b, be)}" + (f" ({where})" if where else ""))
         off = max(abs(a + 2) - Z_AGREE * ae, abs(b + 2) - Z_AGREE * be)

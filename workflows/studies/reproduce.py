@@ -142,6 +142,8 @@ SEEDS = [1, 2, 3]
 SETTLE = 2
 #: the hysteresis chains' drive beyond the phase diagram's a (fig1's third branch, fig3)
 HYSTERESIS_A_ONLY = 5.0
+#: the study's scaling law gamma_c ~ 1/(L^2 C^2) holds below this packing fraction
+SCALING_C_MAX = 0.6
 #: the full reproduction's packing fractions about the lines' minimum (besides 0.45 and 0.6
 #: of the phase diagram's grid): every 0.05 from 0.45 to 0.75
 MINIMUM_CS = [0.5, 0.55, 0.65, 0.7, 0.75]
@@ -497,6 +499,15 @@ def analyse(plan: Plan, tables: dict[str, pd.DataFrame], runs: Path, out: Path, 
         ranges[direction] = ranged.ranges
         law = scaling_law(phase_trans, direction)
         laws_all[direction] = law.to_dict() if law else None
+    # the study's law is a statement about the dilute side of the minimum: fitted there alone
+    below = [t for t in phase_trans if t.C < SCALING_C_MAX - 1e-9]
+    claim_laws, claim_ranges = {}, {}
+    for direction in ("up", "down"):
+        ranged = scaling_law_in_range(below, direction)
+        claim_laws[direction] = ranged.law.to_dict() if ranged.law else None
+        claim_ranges[direction] = ranged.ranges
+    report["scaling_law_dilute"] = claim_laws
+    report["scaling_law_dilute_ranges"] = claim_ranges
     report["local_exponents"] = exps
     report["scaling_law"] = laws
     report["scaling_law_ranges"] = ranges
