@@ -17,6 +17,7 @@ from selfprop.workflows.studies.explore_rectangle import (
     scene_for,
     seed_mean,
     since_last_failure,
+    survival,
     window_mean,
 )
 
@@ -62,6 +63,36 @@ def test_seed_mean_counts_what_was_not_reached() -> None:
     m = seed_mean([10.0, 12.0, None])
     assert m["mean"] == 11.0 and m["sem"] == pytest.approx(1.0) and (m["n"], m["censored"]) == (2, 1)
     assert seed_mean([None, None])["mean"] is None
+
+
+def test_survival_of_a_censored_exponential_sample() -> None:
+    """Exponential lifetimes of mean 40, censored at 60: the censored MLE finds the mean
+    within its error where the mean of the merged runs alone reads low; Kaplan-Meier's
+    median is that of the law (40 ln 2); the Weibull shape is 1 and the exponential kept."""
+    rng = np.random.default_rng(3)
+    t = rng.exponential(40.0, 4000)
+    times = [float(x) if x < 60.0 else None for x in t]
+    sv = survival(times, 60.0)
+    assert sv["censored"] == sum(x is None for x in times) > 800
+    assert abs(sv["mean_life"] - 40.0) < 2 * sv["mean_life_err"] and sv["mean_life_err"] == pytest.approx(
+        sv["mean_life"] / math.sqrt(sv["merges"]))
+    assert np.mean([x for x in times if x is not None]) < 30.0
+    assert sv["median"] == pytest.approx(40.0 * math.log(2), rel=0.06)
+    assert sv["weibull_shape"] == pytest.approx(1.0, abs=0.08) and sv["exponential"] is True
+    # the curve: S drops by 1/n at each merge and ends at the censored share
+    assert sv["km"][0]["S"] == pytest.approx(1 - 1 / 4000) and sv["km"][-1]["S"] == pytest.approx(sv["censored"] / 4000)
+
+
+def test_survival_refuses_the_exponential_for_an_ageing_lifetime() -> None:
+    # a merge that needs time to prepare: Weibull k = 3, nothing censored
+    rng = np.random.default_rng(4)
+    times = list(30.0 * rng.weibull(3.0, 60))
+    sv = survival(times, 1e3)
+    assert sv["weibull_shape"] == pytest.approx(3.0, rel=0.35) and sv["exponential"] is False
+    assert sv["lr_p_exponential"] < 1e-3 and sv["censored"] == 0
+    # no merge at all: no mean life, every run censored
+    none = survival([None, None, None], 150.0)
+    assert none["mean_life"] is None and none["censored"] == 3 and none["median"] is None
 
 
 def test_window_mean_uses_the_steady_windows_and_says_what_it_left_out() -> None:

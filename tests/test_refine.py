@@ -14,7 +14,15 @@ import pytest
 from selfprop.analysis.phase import transition
 from selfprop.errors import SceneError
 from selfprop.workflows.chain import ChainResult, build_chains
-from selfprop.workflows.refine import _known_of, crossings, inside, refined_legs, run_refined, settled_by_seeds
+from selfprop.workflows.refine import (
+    _known_of,
+    crossings,
+    inside,
+    refined_legs,
+    run_refined,
+    settled_at,
+    settled_by_seeds,
+)
 from selfprop.workflows.spec import sweep_from_dict
 from selfprop.workflows.sweep import collect
 
@@ -147,7 +155,8 @@ def test_sweep_file_refine_key() -> None:
 def test_refinement_stops_where_the_seeds_scatter_more_than_the_grid(tmp_path: Path) -> None:
     """Three seeds of one point: up-leg gamma_c 3.73, 3.73, 6.6 (the crossings of four-step
     legs) scatter by 1.66, and the grid's share 2 / sqrt(12) = 0.58 is below half that, so
-    those legs stop; the down legs, all at 1.73, go on; a point of one seed always refines."""
+    those legs stop (from the second level on); the down legs, all at 1.73, go on; a point of
+    one seed always refines."""
     s = sweep_from_dict({"name": "r", "base": json.loads(json.dumps(BASE)),
                          "grid": {"disks.seed": [1, 2, 3]},
                          "continuation": {"key": "contact.gamma", "values": GAMMAS}})
@@ -156,6 +165,9 @@ def test_refinement_stops_where_the_seeds_scatter_more_than_the_grid(tmp_path: P
     rows = {c.identity: fake(c, o) for c, o in zip(chains, (low, low, high), strict=True)}
     settled = settled_by_seeds(chains, {cid: crossings(r) for cid, r in rows.items()})
     assert settled == {(c.identity, "up") for c in chains}
+    # but not before the first level: the coarse crossing is biased, whatever the seeds say
+    assert settled_at(0, chains, {cid: crossings(r) for cid, r in rows.items()}) == set()
+    assert settled_at(1, chains, {cid: crossings(r) for cid, r in rows.items()}) == settled
     # the same brackets for every seed: nothing scatters, every leg refines
     same = {c.identity: fake(c, low) for c in chains}
     assert settled_by_seeds(chains, {cid: crossings(r) for cid, r in same.items()}) == set()
@@ -164,6 +176,23 @@ def test_refinement_stops_where_the_seeds_scatter_more_than_the_grid(tmp_path: P
     known = _known_of(chain, ChainResult(chain.identity, chain.point, rows[chain.identity], reused=7))
     legs = refined_legs(chain, crossings(rows[chain.identity]), known, 1.0, skip=frozenset({"up"}))
     assert [leg.steps[0].direction for leg in legs] == ["down"]
+
+
+def test_seeds_of_two_sweeps_run_together_are_two_points(tmp_path: Path) -> None:
+    """Two sweeps with a seed axis alone, over two base scenes (L = 6 and 7), run in one
+    pass: their seeds scatter within each sweep as little as the grid, so nothing settles,
+    although the chains' grid points, {seed} alone, are the same in both."""
+    def seeds(L: float) -> Any:
+        base = json.loads(json.dumps(BASE))
+        base["box"]["L"] = L
+        return sweep_from_dict({"name": f"r{L:g}", "base": base, "grid": {"disks.seed": [1, 2]},
+                                "continuation": {"key": "contact.gamma", "values": GAMMAS}})
+    small, large = build_chains(seeds(6.0), tmp_path), build_chains(seeds(7.0), tmp_path)
+    assert [c.point for c in small] == [c.point for c in large]
+    early, late = [0.05, 0.6, 0.6, 0.6, 0.5, 0.3, 0.05], [0.05, 0.05, 0.05, 0.6, 0.5, 0.3, 0.05]
+    rows = {**{c.identity: fake(c, early) for c in small}, **{c.identity: fake(c, late) for c in large}}
+    found = {cid: crossings(r) for cid, r in rows.items()}
+    assert settled_by_seeds(small + large, found) == set()
 
 
 def test_a_settled_leg_ends_and_the_down_leg_starts_from_where_it_ended(tmp_path: Path, monkeypatch: Any) -> None:

@@ -59,9 +59,9 @@ def test_plans_cover_the_study(tmp_path: Path) -> None:
         assert all(C < 0.5 for C in plan.sweeps["phase"].grid["disks.C"])
         for name, sp in plan.sweeps.items():
             build_chains(sp, tmp_path / plan.mode / name)  # validates every scene, runs nothing
-    # steps of 2 halved to 1, 0.5, 0.25: one more step per level and leg, at most
-    assert refined_steps_max(quick.sweeps["phase"]) == 2 * 3
-    assert refined_steps_max(quick.sweeps["hysteresis"]) == 2 * 3
+    # a bracket of 2 walked at 0.5 (3 steps), then halved to 0.25 (1 step): at most 4 per leg
+    assert refined_steps_max(quick.sweeps["phase"]) == 2 * 4
+    assert refined_steps_max(quick.sweeps["hysteresis"]) == 2 * 4
     # the hysteresis point's chains at the phase diagram's a are the phase diagram's own
     # (one identity, run once), with its seeds; a = 5 adds its own three
     for plan in (quick, full):
@@ -71,7 +71,7 @@ def test_plans_cover_the_study(tmp_path: Path) -> None:
         assert len(hyst) == 3 * (n_a + 1) and len(hyst & phase) == 3 * n_a
     assert refined_steps_max(quick.sweeps["state"]) == 0
     full_phase = estimate_cost(full, 1.0)["sweeps"]["phase"]
-    assert full_phase["atom_steps_refined_max"] == pytest.approx(6 / 11 * full_phase["atom_steps_coarse"])
+    assert full_phase["atom_steps_refined_max"] == pytest.approx(8 / 11 * full_phase["atom_steps_coarse"])
     assert full.sweeps["phase"].grid["box.L"] == [15.0, 20.0, 25.0]
     assert full.sweeps["phase"].grid["drive.a"] == [0.1, 1.0]
     assert not any(tmp_path.rglob("summary.json"))

@@ -20,7 +20,10 @@ a leg's gamma_c (each seed's fit over its leg) scatters over the seeds by s, and
 grid's share of one seed's error is w / sqrt(12) (w the bracket width). Once that share
 is below s / 2 it adds less than 12 % to the ensemble's error in quadrature, and halving
 w again would not shorten the error bar: those legs keep their bracket. A point of one
-seed refines to the last level.
+seed refines to the last level. The first level always runs: the coarse pass's crossing is
+not only coarse but biased, as its large steps spend less time above gamma_c than a fine
+ramp does before the vortex forms (up legs 0 to 1.6 above the ramp's gamma_c at 30-unit
+steps, workflows/studies/paths.py), and the seeds' scatter says nothing of a bias they share.
 
 The refined steps join their chain's rows (``chain`` = the coarse chain's identity) with
 ``refine_step`` (0 for the coarse pass) and ``refine_chain`` (the refined leg's
@@ -96,8 +99,14 @@ def _table(summaries: Sequence[Mapping[str, Any]]) -> pd.DataFrame:
                                                 "a", "Y")} for s in summaries])
 
 
-def _point_without_seed(chain: Chain) -> tuple[tuple[str, str], ...]:
-    return tuple(sorted((k, repr(v)) for k, v in chain.point.items() if k != "disks.seed"))
+def _point_without_seed(chain: Chain) -> str:
+    """What a chain's seeds share: its first scene but for the seed and the name (which
+    holds the sweep's label). Chains of two sweeps run together whose grid points differ
+    only in the seed (a seed axis over two base scenes) are two points, not one."""
+    scene = chain.steps[0].scene.to_dict()
+    scene.pop("name", None)
+    scene.get("disks", {}).pop("seed", None)
+    return json.dumps(scene, sort_keys=True, default=str)
 
 
 def crossings(summaries: Sequence[Mapping[str, Any]], threshold: float = VORTEX_THRESHOLD) -> dict[str, Transition]:
@@ -135,6 +144,12 @@ def settled_by_seeds(chains: list[Chain], found: dict[str, dict[str, Transition]
         if width / math.sqrt(12.0) < spread / 2:
             out |= {(cid, direction) for cid, _, _ in legs}
     return out
+
+
+def settled_at(level: int, chains: list[Chain], found: dict[str, dict[str, Transition]]) -> set[tuple[str, str]]:
+    """:func:`settled_by_seeds` before refinement level ``level``; never before the first,
+    which walks the coarse bracket as a fine ramp would (module docstring)."""
+    return settled_by_seeds(chains, found) if level > 0 else set()
 
 
 def refined_legs(chain: Chain, found: dict[str, Transition], known: dict[tuple[str, float], Known],
@@ -211,7 +226,7 @@ def run_refined(chains: list[Chain], *, force: bool = False, workers: int | None
         parent: dict[str, Chain] = {}
         live = [c for c in chains if level < len(c.refine) and merged[c.identity].failure is None]
         found = {c.identity: crossings(merged[c.identity].summaries, threshold) for c in live}
-        now = settled_by_seeds(live, found)
+        now = settled_at(level, live, found)
         out.settled += [(cid, d, level) for cid, d in sorted(now - settled)]
         settled |= now
         for c in live:

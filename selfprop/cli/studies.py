@@ -1,6 +1,7 @@
-"""``selfprop calibrate`` and ``selfprop waiting``: the studies behind the verdict's
-thresholds (workflows/studies/calibration.py) and the step duration of the reproduction's
-sweeps (workflows/studies/waiting.py)."""
+"""``selfprop calibrate``, ``selfprop waiting`` and ``selfprop paths``: the studies behind
+the verdict's thresholds (workflows/studies/calibration.py), the step duration of the
+reproduction's sweeps (workflows/studies/waiting.py) and its path to gamma_c
+(workflows/studies/paths.py)."""
 
 from __future__ import annotations
 
@@ -20,20 +21,43 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_waiting(args: argparse.Namespace) -> int:
+def _sweep_study(args: argparse.Namespace, study: Any, plan_of: Any) -> int:
+    """A study of sweeps (waiting, paths): its options checked, its folder's ownership,
+    then its runs (or, with --analyse, its analysis of the runs already there)."""
     from selfprop.files import writable_dir
-    from selfprop.workflows.studies.waiting import analyse, check_output, make_plan, parse_durations, run, summary_lines
 
     for key, value in (("--seeds", args.seeds), ("--workers", args.workers)):
         if value < 1:
             raise SceneError(key, value, "must be >= 1", f"give {key} 3, say")
     out = writable_dir(args.output)
-    check_output(out, args.force)
-    plan = make_plan(parse_durations(args.durations), range(1, args.seeds + 1))
-    res = analyse(out, plan) if args.analyse else run(out, plan, force=args.force, workers=args.workers)
-    for line in summary_lines(res):
+    study.check_output(out, args.force)
+    plan = plan_of(range(1, args.seeds + 1))
+    res = study.analyse(out, plan) if args.analyse else study.run(out, plan, force=args.force, workers=args.workers)
+    for line in study.summary_lines(res):
         print(line)
     return 1 if res["failures"] else 0
+
+
+def _cmd_waiting(args: argparse.Namespace) -> int:
+    from selfprop.workflows.studies import waiting
+
+    durations = waiting.parse_durations(args.durations)
+    return _sweep_study(args, waiting, lambda seeds: waiting.make_plan(durations, seeds))
+
+
+def _cmd_paths(args: argparse.Namespace) -> int:
+    from selfprop.workflows.studies import paths
+
+    return _sweep_study(args, paths, lambda seeds: paths.make_plan(seeds=seeds))
+
+
+def _sweep_study_options(parser: Any, name: str, seeds: int, per: str, workers: int) -> None:
+    parser.add_argument("-o", "--output", default=name, help=f"output directory (default ./{name})")
+    parser.add_argument("--seeds", type=int, default=seeds, help=f"seeds 1..K per {per} (default %(default)s)")
+    parser.add_argument("--workers", type=int, default=workers, help=f"chains at a time (default {workers})")
+    parser.add_argument("--force", action="store_true", help="redo finished runs, write beside foreign files")
+    parser.add_argument("--analyse", action="store_true",
+                        help=f"no runs: {name}.json and the figure from the sweep tables of an earlier run in DIR")
 
 
 def register(sub: Any) -> None:
@@ -56,12 +80,18 @@ def register(sub: Any) -> None:
                                    "(docs/reproduction.md).",
                        epilog="examples:\n  selfprop waiting -o waiting --workers 2\n"
                               "  selfprop waiting -o waiting --analyse        # the figure again, no runs")
-    w.add_argument("-o", "--output", default="waiting", help="output directory (default ./waiting)")
     w.add_argument("--durations", default=",".join(f"{t:g}" for t in DURATIONS),
                    help="step durations t_step, comma-separated (default %(default)s)")
-    w.add_argument("--seeds", type=int, default=len(SEEDS), help="seeds 1..K per duration (default %(default)s)")
-    w.add_argument("--workers", type=int, default=1, help="chains at a time (default 1)")
-    w.add_argument("--force", action="store_true", help="redo finished runs, write beside foreign files")
-    w.add_argument("--analyse", action="store_true",
-                   help="no runs: waiting.json and the figure from the sweep tables of an earlier run in DIR")
+    _sweep_study_options(w, "waiting", len(SEEDS), "duration", 1)
     w.set_defaults(func=_cmd_waiting)
+
+    from selfprop.workflows.studies import paths
+
+    p = sub.add_parser("paths", help="gamma_c by a fine ramp and by the reproduction's coarse pass and refinement",
+                       description="Whether gamma_c depends on the path taken to it: at several (L, C, a) points, "
+                                   "a fine ramp (gamma steps of 0.5) and the reproduction's coarse pass in steps of 2 "
+                                   "with refined legs, at the same step duration and seeds (docs/reproduction.md).",
+                       epilog="examples:\n  selfprop paths -o paths --workers 2\n"
+                              "  selfprop paths -o paths --analyse        # paths.json and the figure again, no runs")
+    _sweep_study_options(p, "paths", len(paths.SEEDS), "point", 2)
+    p.set_defaults(func=_cmd_paths)

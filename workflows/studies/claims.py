@@ -336,5 +336,6 @@ def _protocol(r: dict[str, Any]) -> str:
     refine = ph.get("refine") or []
     how = "until steady (at most {:g})".format(p["t_max"]) if p.get("until_steady") else \
         f"{p.get('t_equil', 0):g} + {p.get('t_measure', 0):g} time units"
-    return (f"gamma steps of {p.get('gamma_step') or 'n/a'} refined to {min(refine) if refine else 'n/a'}, "
-            f"each step {how}, the mean over the seeds")
+    walk = (f"each leg's bracket walked in steps of {refine[0]:g} (a fine ramp there) and refined to "
+            f"{min(refine):g}" if refine else "no refinement")
+    return f"gamma steps of {p.get('gamma_step') or 'n/a'}, {walk}, each step {how}, the mean over the seeds"

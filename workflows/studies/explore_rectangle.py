@@ -160,6 +160,75 @@ def seed_mean(values: Sequence[float | None]) -> dict[str, Any]:
     return {"mean": mean, "sem": sem, "n": n, "censored": len(values) - n}
 
 
+def survival(times: Sequence[float | None], t_end: float) -> dict[str, Any]:
+    """The distribution of a lifetime from runs that end at ``t_end``; a run still holding
+    two vortices there (None) is censored at ``t_end``, not left out.
+
+    * Kaplan-Meier survival S(t), and its median and quartiles where S reaches them;
+    * the exponential law's mean life tau = (sum of every run's time, censored ones at
+      t_end) / (number of merges), the maximum-likelihood estimate with censoring, with
+      its error tau / sqrt(merges);
+    * a Weibull law S = exp(-(t/lam)^k) fitted the same way, and the likelihood-ratio test
+      of k = 1 (chi2 with one degree of freedom): a shape k above 1 is a lifetime that
+      ages (a merge that needs time to prepare), below 1 one of two populations. The
+      exponential is refused where p < 0.05."""
+    from scipy.optimize import minimize_scalar
+    from scipy.stats import chi2
+
+    events = np.sort(np.array([float(t) for t in times if t is not None]))
+    n, d = len(times), len(events)
+    # every censored run is censored at t_end, after every merge: those at risk before the
+    # i-th merge are the n - i runs that have not merged yet
+    curve = [(float(t), (n - i - 1) / n) for i, t in enumerate(events)]
+
+    def quantile(q: float) -> float | None:
+        return next((t for t, surv in curve if surv <= 1.0 - q + 1e-12), None)
+
+    out: dict[str, Any] = {"n": n, "merges": d, "censored": n - d, "t_end": t_end,
+                           "km": [{"t": t, "S": surv} for t, surv in curve],
+                           "median": quantile(0.5), "q25": quantile(0.25), "q75": quantile(0.75)}
+    everything = np.concatenate([events, np.full(n - d, float(t_end))])
+    if d == 0 or np.any(everything <= 0):
+        return {**out, "mean_life": None, "mean_life_err": None, "weibull_shape": None, "lr_p_exponential": None,
+                "exponential": None}
+    tau = float(everything.sum() / d)
+
+    def profile(k: float) -> float:  # the Weibull log-likelihood at its best scale for shape k
+        return float(d * math.log(k) - d * math.log(np.sum(everything ** k) / d) + (k - 1) * np.log(events).sum() - d)
+
+    best = minimize_scalar(lambda k: -profile(k), bounds=(0.05, 20.0), method="bounded")
+    lr = max(2.0 * (profile(float(best.x)) - profile(1.0)), 0.0)
+    p = float(chi2.sf(lr, 1)) if d >= 2 else None
+    return {**out, "mean_life": tau, "mean_life_err": tau / math.sqrt(d), "weibull_shape": float(best.x),
+            "lr_p_exponential": p, "exponential": None if p is None else bool(p >= 0.05)}
+
+
+def _survival_figure(lifetimes: dict[float, dict[str, Any]], out: Path) -> list[Path]:
+    """Kaplan-Meier survival of the two vortices per aspect (log scale), with the exponential
+    of the same mean life beside each."""
+    import matplotlib
+    from matplotlib.figure import Figure
+
+    with matplotlib.rc_context(STYLE):
+        fig = Figure(figsize=(4.4, 3.2))
+        ax = fig.subplots()
+        for aspect, sv in sorted(lifetimes.items()):
+            ts = [0.0] + [p["t"] for p in sv["km"]]
+            ss = [1.0] + [p["S"] for p in sv["km"]]
+            line, = ax.step([*ts, sv["t_end"]], [*ss, ss[-1]], where="post", lw=1.2,
+                            label=f"aspect {aspect:g} ({sv['merges']}/{sv['n']} merged)")
+            if sv["mean_life"]:
+                grid_t = np.linspace(0.0, sv["t_end"], 200)
+                ax.plot(grid_t, np.exp(-grid_t / sv["mean_life"]), ls="--", lw=0.8, color=line.get_color())
+        ax.set_yscale("log")
+        ax.set_ylim(0.5 / max(sv["n"] for sv in lifetimes.values()), 1.1)
+        ax.set_xlabel("$t$")
+        ax.set_ylabel("fraction still with two vortices")
+        ax.legend(fontsize=7, frameon=False)
+        fig.tight_layout()
+        return save(fig, out)
+
+
 def _frames_figure(per_aspect: dict[float, list[tuple[pd.DataFrame, pd.DataFrame, int]]], out: Path) -> list[Path]:
     """Vortex count (running median, and each frame) and order parameter against time, one
     column per aspect, one line per seed."""
@@ -259,12 +328,25 @@ def report_table(rows: list[dict[str, Any]], summary: dict[str, Any]) -> str:
                      f"{_fmt_mean(s['En_before'])} | {_fmt_mean(s['En_after'])} |")
         notes += [f"aspect {aspect}, En {k}: {s[f'En_{k}']['excluded']}" for k in ("before", "after")
                   if s[f"En_{k}"]["excluded"]]
+    lines += ["", "| aspect | merged | mean life (exponential, censored at t_end) | median (Kaplan-Meier) | "
+              "quartiles | Weibull shape k | p (k = 1) |", "|---|---|---|---|---|---|---|"]
+    for aspect, s in summary.items():
+        sv = s["survival"]
+        life = "—" if sv["mean_life"] is None else f"{sv['mean_life']:.1f} ± {sv['mean_life_err']:.1f}"
+        shape = "—" if sv["weibull_shape"] is None else f"{sv['weibull_shape']:.2f}"
+        p = "—" if sv["lr_p_exponential"] is None else f"{sv['lr_p_exponential']:.2g}"
+        lines.append(f"| {aspect} | {sv['merges']} of {sv['n']} | {life} | {_fmt(sv['median'])} | "
+                     f"{_fmt(sv['q25'])}-{_fmt(sv['q75'])} | {shape} | {p} |")
     lines += ["", "(* the window is not a steady state: analysis/verdict.py; its warnings are in results.json)"]
     lines += [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
 
 
-def run_exploration(out: str | Path, aspects: Sequence[float] = (1, 2, 3), seeds: Sequence[int] = (1, 2, 3, 4, 5, 6),
+#: seeds per aspect: enough merges for the lifetime's distribution (:func:`survival`)
+SEEDS = tuple(range(1, 13))
+
+
+def run_exploration(out: str | Path, aspects: Sequence[float] = (1, 2, 3), seeds: Sequence[int] = SEEDS,
                     t_end: float = 150.0, progress: Callable[[str], None] | None = None,
                     force: bool = False, workers: int | None = 1) -> dict[str, Any]:
     """Run (or reuse) every run, ``workers`` at a time (None: one per core), analyse them
@@ -299,13 +381,17 @@ def run_exploration(out: str | Path, aspects: Sequence[float] = (1, 2, 3), seeds
         if progress is not None:
             progress(f"{scene.name}: t_count = {_fmt(row['t_count'])}, t_order = {_fmt(row['t_order'])}")
     summary_by_aspect: dict[str, Any] = {}
+    lifetimes = {}
     for aspect in sorted(curves):
         rs = [r for r in rows if r["aspect"] == aspect]
+        lifetimes[aspect] = survival([r["t_count"] for r in rs], t_end)
         summary_by_aspect[f"{aspect:g}"] = {
             "t_count": seed_mean([r["t_count"] for r in rs]), "t_order": seed_mean([r["t_order"] for r in rs]),
             "En_before": window_mean([r["before"] for r in rs]), "En_after": window_mean([r["after"] for r in rs]),
+            "survival": lifetimes[aspect],
         }
     figs += _frames_figure(curves, out / "figures" / "vortex-count")
+    figs += _survival_figure(lifetimes, out / "figures" / "survival")
     result = {"t_end": t_end, "hold": HOLD, "dump_every": DUMP_EVERY, "runs": rows, "by_aspect": summary_by_aspect,
               "wall_time_s": time.perf_counter() - t0, "figures": [str(p) for p in figs]}
     write_json(out / "results.json",

@@ -9,10 +9,11 @@ and the full one can confirm the quick one. The sweeps:
 
 * hysteresis -- L = 15, C = 0.45, a in {0.1 (full), 1, 5} x three seeds, on the phase
   diagram's grid (at its a, its own chains): E(gamma) as seed means (Figs. 1, 3);
-* phase, phase_dense -- L x C x a x seed, gamma up then down in steps of 2, refined to 0.25
-  near each transition until the seeds' scatter dominates, each leg ending two clear steps
-  past its transition: gamma_c on both legs, the mean over three seeds (Fig. 6); RSA
-  starts up to C = 0.45, the triangular lattice above;
+* phase, phase_dense -- L x C x a x seed, gamma up then down in steps of 2, each bracket
+  walked in steps of 0.5, then refined to 0.25 near each transition until the seeds'
+  scatter dominates, each leg ending two clear steps past its transition: gamma_c on both
+  legs, the mean over three seeds (Fig. 6); RSA starts up to C = 0.45, the triangular
+  lattice above;
 * state -- C from 0.1 (0.15) to 0.55 or 0.7 at low gamma, a in {0.5, 2}, three Y in the
   full run: En against 1/C (Fig. 2);
 * stiffness -- the a = 1 hysteresis chain (seed 1) at other Y: sensitivity of gamma_c and C0;
@@ -131,9 +132,14 @@ class Plan:
 
 
 #: the phase diagram's gamma grid: a coarse pass in steps of 2, then each leg's bracket
-#: halved three times (workflows/refine.py), to 0.25 near every transition
+#: walked in steps of 0.5 from its near end, each step continuing the one before, and the
+#: new bracket halved to 0.25 (workflows/refine.py). Walking the bracket is a fine ramp
+#: there: halving it (1, 0.5, 0.25, each level restarting from the bracket's near end)
+#: spent less time above gamma_c before each crossing than the ramp does and widened the
+#: hysteresis, up legs by +0.06 to +1.64 and down legs by -0.01 to -0.65 over 6 seeds at four
+#: points (workflows/studies/paths.py, docs/reproduction.md "The path to gamma_c")
 COARSE_STEP = 2.0
-REFINE = [1.0, 0.5, 0.25]
+REFINE = [0.5, 0.25]
 #: seeds of every phase-diagram point: gamma_c is their mean, with the spread as its error
 SEEDS = [1, 2, 3]
 #: a gamma_c leg ends once this many steps in a row lie clearly past its transition
@@ -155,7 +161,8 @@ QUICK_BOXES = [10.0, 20.0]
 RSA_C_MAX = 0.45
 
 
-def _gamma_grid(step: float) -> list[float]:
+def gamma_grid(step: float) -> list[float]:
+    """gamma from 1 to 11 at ``step``: the range of every gamma_c sweep of the reproduction."""
     return [round(1.0 + step * i, 6) for i in range(round(10 / step) + 1)]
 
 
@@ -171,7 +178,7 @@ def make_plan(mode: str) -> Plan:
     if mode not in ("quick", "full"):
         raise ValueError(f"mode {mode!r}: use 'quick' or 'full'")
     quick = mode == "quick"
-    coarse = _gamma_grid(COARSE_STEP)
+    coarse = gamma_grid(COARSE_STEP)
     plan = Plan(mode, coarse, formats=(".png",) if quick else FORMATS)
     Ls = [15.0] if quick else [15.0, 20.0, 25.0]
     As = [1.0] if quick else [0.1, 1.0]
