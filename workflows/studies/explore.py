@@ -13,6 +13,8 @@ SECTION (default: all, in this order):
   at gamma = 2, 4, 7;
 * ``drives`` (3.1, 3.2, 4.1): gamma_c up and down against D_r, at other packing fractions,
   and with the density drive (continuation sweeps, workflows/studies/explore_drives.py);
+* ``noise-stationary`` (3.3): gamma_c against D_r with every step starting from a fresh
+  drive angle, equilibrated 3 / D_r (workflows/studies/explore_noise.py);
 * ``density-every`` (5.1): the density drive's observables against its update period
   (workflows/studies/explore_density_every.py);
 * ``two-vortices`` (6): two counter-rotating vortices in rectangles (workflows/studies/explore_rectangle.py).
@@ -50,6 +52,7 @@ from selfprop.scene import Scene, resolve_dt, scene_from_dict, set_dotted
 from selfprop.workflows.batch import Job, run_scenes
 from selfprop.workflows.spec import sweep_from_dict
 from selfprop.workflows.studies import explore_density_every as ede
+from selfprop.workflows.studies import explore_noise
 from selfprop.workflows.studies.explore_density_every import COMMON_SCENE
 from selfprop.workflows.studies.explore_drives import write_drives
 from selfprop.workflows.studies.explore_rectangle import run_exploration, seed_mean
@@ -86,7 +89,8 @@ SWEEPS: dict[str, dict[str, Any]] = {
                                                     "disks.seed": list(SEEDS)},
                     "continuation": dict(CONTINUATION, stop=15.0)},
 }
-SECTIONS = ("rectangles", "periodic", "noise", "density", "drives", "density-every", "two-vortices")
+SECTIONS = ("rectangles", "periodic", "noise", "density", "drives", "noise-stationary", "density-every",
+            "two-vortices")
 
 
 def scene(name: str, updates: dict[str, Any], run: dict[str, float] | None = None) -> Scene:
@@ -308,6 +312,14 @@ def drives(out: Path, workers: int | None, force: bool, progress: Progress) -> d
             "markdown": (out / "drives.md").read_text()}
 
 
+def noise_stationary(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
+    table = explore_noise.run_all(out, workers=workers, force=force, progress=progress)
+    legs = explore_noise.legs(table)
+    means = explore_noise.step_means(table)
+    return {"legs": legs, "steps": means.to_dict("records"), "n_runs": len(table),
+            "markdown": explore_noise.markdown(legs, means)}
+
+
 # -------------------------------------------------------------- sections 5.1, 6
 def density_every(out: Path, workers: int | None, force: bool, progress: Progress) -> dict[str, Any]:
     rows = ede.run_all(out, [1, 50, 100, 200], range(1, 9), force=force, workers=workers, progress=progress)
@@ -323,7 +335,7 @@ def two_vortices(out: Path, workers: int | None, force: bool, progress: Progress
 
 RUNNERS: dict[str, Callable[[Path, int | None, bool, Progress], dict[str, Any]]] = {
     "rectangles": rectangles, "periodic": periodic, "noise": noise, "density": density, "drives": drives,
-    "density-every": density_every, "two-vortices": two_vortices,
+    "noise-stationary": noise_stationary, "density-every": density_every, "two-vortices": two_vortices,
 }
 
 
