@@ -11,7 +11,7 @@ from __future__ import annotations
 import itertools
 import math
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,13 +54,19 @@ class SweepSpec:
 
     def sequence(self) -> list[tuple[str, float]]:
         """(direction, value) of every step of a chain."""
-        # typed as their key (integers stay integers); a value given twice is one step, not two runs of it
-        vals = sorted(set(self.values))
-        if self.direction == "up":
-            return [("up", v) for v in vals]
-        if self.direction == "down":
-            return [("down", v) for v in reversed(vals)]
-        return [("up", v) for v in vals] + [("down", v) for v in reversed(vals[:-1])]
+        return leg_sequence(self.values, self.direction)
+
+
+def leg_sequence(values: Sequence[Any], direction: str) -> list[tuple[str, Any]]:
+    """(direction, value) of every step of a continuation: up, down, or up then down from
+    below the top (the down leg starts from the up leg's last state)."""
+    # typed as their key (integers stay integers); a value given twice is one step, not two runs of it
+    vals = sorted(set(values))
+    if direction == "up":
+        return [("up", v) for v in vals]
+    if direction == "down":
+        return [("down", v) for v in reversed(vals)]
+    return [("up", v) for v in vals] + [("down", v) for v in reversed(vals[:-1])]
 
 
 #: most steps of one chain, and most runs of one sweep, accepted from a sweep file

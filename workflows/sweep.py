@@ -6,10 +6,11 @@ executor runs (selfprop.workflows.executor), each refined near its transitions
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -87,6 +88,24 @@ def run_sweep(spec: SweepSpec, root: str | Path, *, force: bool = False, workers
                            on_result=on_result)
         return collect(done.results, root, spec.name, time.perf_counter() - t0, spec.key)
 
+
+def run_sweeps(specs: Mapping[str, SweepSpec], runs: Path, *, force: bool = False, workers: int | None = None,
+               progress: bool = True) -> dict[str, SweepResult]:
+    """Several sweeps run as one: their chains in RUNS/chains, one pass of the executor and
+    of each refinement level over all of them (a chain two sweeps share runs once), then
+    each sweep collected into RUNS/NAME (its table labels a shared chain with its own grid
+    point). For a study's folder, which owns RUNS; a lone sweep is :func:`run_sweep`."""
+    t0 = time.perf_counter()
+    chains = {name: build_chains(spec, runs) for name, spec in specs.items()}
+    unique = list({c.identity: c for cs in chains.values() for c in cs}.values())
+    done = run_refined(unique, force=force, workers=workers, progress=progress)
+    results = {r.identity: r for r in done.results}
+    out = {}
+    for name, cs in chains.items():
+        (runs / name).mkdir(parents=True, exist_ok=True)
+        out[name] = collect([dataclasses.replace(results[c.identity], point=c.point) for c in cs], runs / name,
+                            name, time.perf_counter() - t0)
+    return out
 
 
 def summary_table(root: str | Path) -> pd.DataFrame:

@@ -36,6 +36,7 @@ from selfprop.mapping import to_lammps
 from selfprop.scene import Scene, scene_from_dict
 from selfprop.workflows.executor import run_tasks
 from selfprop.workflows.runs import run_scene
+from selfprop.workflows.spec import leg_sequence
 from selfprop.workflows.studies.explore_density_every import COMMON_SCENE
 
 NOISES = (0.01, 0.03, 0.1)
@@ -50,9 +51,8 @@ SEED_STRIDE = 1000
 
 
 def sequence(gammas: Sequence[float] = GAMMAS) -> list[tuple[str, float]]:
-    """(direction, gamma) of a chain's steps: up, then down from below the top."""
-    up = sorted(gammas)
-    return [("up", g) for g in up] + [("down", g) for g in reversed(up[:-1])]
+    """(direction, gamma) of a chain's steps: up, then down from below the top, as a sweep's."""
+    return leg_sequence(gammas, "up_down")
 
 
 def step_scene(noise: float, seed: int, index: int, direction: str, gamma: float, start: Path | None,

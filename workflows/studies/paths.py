@@ -22,7 +22,6 @@ and ``paths.png``. Not part of ``selfprop reproduce``: it measures that protocol
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Sequence
@@ -37,12 +36,10 @@ from selfprop.files import finite_or_null, write_json
 from selfprop.mapping import to_lammps
 from selfprop.ownership import Kind, check_folder, owning
 from selfprop.scene import scene_from_dict
-from selfprop.workflows.chain import build_chains
-from selfprop.workflows.refine import run_refined
 from selfprop.workflows.spec import SweepSpec
 from selfprop.workflows.studies.reproduce import COARSE_STEP, REFINE, RSA_C_MAX, SETTLE, base_scene, gamma_grid
-from selfprop.workflows.studies.waiting import duration_record
-from selfprop.workflows.sweep import collect
+from selfprop.workflows.studies.waiting import Z_AGREE, agree, duration_record
+from selfprop.workflows.sweep import run_sweeps
 
 #: the reproduction's gamma step: t_equil + t_measure (base_scene)
 T_STEP = 30.0
@@ -59,8 +56,6 @@ POINTS: tuple[dict[str, float], ...] = (
     {"L": 15.0, "C": 0.45, "a": 0.1},
 )
 SEEDS = (1, 2, 3, 4, 5, 6)
-#: two gamma_c agree when they differ by less than this many standard errors
-Z_AGREE = 2.0
 JSON_NAME = "paths.json"
 FIGURE_NAME = "paths"
 #: the study's folder (selfprop.ownership)
@@ -123,7 +118,7 @@ def compare(ramp: dict[str, Any], refined: dict[str, Any]) -> dict[str, Any]:
             continue
         d, e = b[0] - a[0], math.hypot(a[1], b[1])
         z = d / e if e > 0 else math.nan
-        out[key] = {"difference": d, "error": e, "z": z, "agree": bool(abs(d) <= Z_AGREE * e)}
+        out[key] = {"difference": d, "error": e, "z": z, "agree": agree(b[0], b[1], a[0], a[1])}
     return out
 
 
@@ -140,17 +135,9 @@ def run(out: str | Path, plan: dict[str, SweepSpec] | None = None, *, force: boo
     with owning(out, PATHS, force=force):
         out.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
-        runs = out / "runs"
-        chains = {name: build_chains(spec, runs) for name, spec in plan.items()}
-        done = run_refined([c for cs in chains.values() for c in cs], force=force, workers=workers,
-                           progress=progress)
-        results = {r.identity: r for r in done.results}
-        failures = []
-        for name, cs in chains.items():
-            (runs / name).mkdir(parents=True, exist_ok=True)
-            res = collect([results[c.identity] for c in cs], runs / name, name, time.perf_counter() - t0)
-            failures += [{"sweep": name, "chain": f.identity, "dir": f.failed_dir, "error": f.failure}
-                         for f in res.failures]
+        swept = run_sweeps(plan, out / "runs", force=force, workers=workers, progress=progress)
+        failures = [{"sweep": name, "chain": f.identity, "dir": f.failed_dir, "error": f.failure}
+                    for name, res in swept.items() for f in res.failures]
         return analyse(out, plan, failures, wall_time_s=time.perf_counter() - t0)
 
 
@@ -240,7 +227,3 @@ def summary_lines(res: dict[str, Any]) -> list[str]:
     lines.append(f"{res['n_legs_agree']} of {res['n_legs_compared']} legs agree within {Z_AGREE:g} sigma; "
                  f"pull rms {res['pull_rms']:.2f}")
     return lines
-
-
-def load(out: str | Path) -> dict[str, Any]:
-    return json.loads((Path(out) / JSON_NAME).read_text())

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -42,12 +41,10 @@ from selfprop.files import finite_or_null, write_json
 from selfprop.mapping import to_lammps
 from selfprop.ownership import Kind, check_folder, owning
 from selfprop.scene import scene_from_dict
-from selfprop.workflows.chain import build_chains
-from selfprop.workflows.refine import run_refined
 from selfprop.workflows.spec import SweepSpec
 from selfprop.workflows.studies.reproduce import base_scene, estimate_cost, refined_steps_max
 from selfprop.workflows.studies.reproduce import make_plan as reproduction_plan
-from selfprop.workflows.sweep import collect
+from selfprop.workflows.sweep import run_sweeps
 
 #: step durations t_step (time units); t_equil is EQUIL_FRACTION of each, the rest measured
 DURATIONS = (10.0, 30.0, 100.0, 300.0)
@@ -172,7 +169,8 @@ def duration_record(t_step: float, table: pd.DataFrame, dt: float) -> dict[str, 
     }
 
 
-def _agree(a: float, ea: float, b: float, eb: float) -> bool:
+def agree(a: float, ea: float, b: float, eb: float) -> bool:
+    """Whether a +- ea and b +- eb differ by at most Z_AGREE standard errors (independent errors)."""
     return bool(abs(a - b) <= Z_AGREE * math.hypot(ea, eb))
 
 
@@ -198,7 +196,7 @@ def convergence(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         rec = {"t_step": r["t_step"]}
         for key in ("up", "down", "width"):
             a, b = value(r, key), value(ref, key)
-            rec[key] = None if a is None or b is None else _agree(a[0], a[1], b[0], b[1])
+            rec[key] = None if a is None or b is None else agree(a[0], a[1], b[0], b[1])
         out["agrees"].append(rec)
     shortest = None
     for rec in reversed(out["agrees"][:-1]):
@@ -248,18 +246,10 @@ def run(out: str | Path, plan: dict[float, SweepSpec] | None = None, *, force: b
 def _run(out: Path, plan: dict[float, SweepSpec], *, force: bool, workers: int | None,
          progress: bool) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    runs = out / "runs"
-    chains = {t: build_chains(spec, runs) for t, spec in plan.items()}
-    done = run_refined([c for cs in chains.values() for c in cs], force=force, workers=workers, progress=progress)
-    results = {r.identity: r for r in done.results}
-    failures = []
-    for t, cs in chains.items():
-        (runs / sweep_name(t)).mkdir(parents=True, exist_ok=True)
-        res = collect([results[c.identity] for c in cs], runs / sweep_name(t), sweep_name(t),
-                      time.perf_counter() - t0)
-        failures += [{"t_step": t, "chain": f.identity, "dir": f.failed_dir, "error": f.failure}
-                     for f in res.failures]
+    swept = run_sweeps({sweep_name(t): spec for t, spec in plan.items()}, out / "runs", force=force, workers=workers,
+                       progress=progress)
+    failures = [{"t_step": t, "chain": f.identity, "dir": f.failed_dir, "error": f.failure}
+                for t in plan for f in swept[sweep_name(t)].failures]
     return analyse(out, plan, failures)
 
 
