@@ -89,12 +89,9 @@ def run_scene(scene: Scene, directory: str | Path, *, np_ranks: int = 1, inproce
     ``progress``: a progress line on stderr (selfprop.progress)."""
     outcome = simulate(scene, directory, np_ranks=np_ranks, inprocess=inprocess, template_dirs=template_dirs,
                        force=force, progress=progress)
-    if not (outcome.reused and is_current(load_summary(outcome.directory), outcome.record)):
-        # a finished run measured until steady is measured again only where the analysis changed
-        rd = RunDir(outcome.directory, outcome.record["identity"], writes=run_files(scene))
-        outcome = until_steady(outcome, rd, scene, np_ranks=np_ranks, inprocess=inprocess,
-                               template_dirs=template_dirs, progress=progress)
-    summary = summarized(outcome, scene)
+    summary = _measured(outcome, scene, lambda: RunDir(outcome.directory, outcome.record["identity"],
+                                                       writes=run_files(scene)),
+                        np_ranks=np_ranks, inprocess=inprocess, template_dirs=template_dirs, progress=progress)
     if outcome.reused and on_reuse is not None:
         on_reuse(summary)
     return summary
@@ -104,9 +101,18 @@ def run_in(rd: RunDir, scene: Scene, **kwargs: Any) -> Summary:
     """:func:`selfprop.simulate.simulate_in`, measured until steady where the scene asks
     for it, and the summary of what it ran (or found)."""
     outcome = simulate_in(rd, scene, **kwargs)
+    extend_kw = {k: kwargs[k] for k in ("np_ranks", "inprocess", "reuse", "template_dirs", "csv") if k in kwargs}
+    return _measured(outcome, scene, lambda: rd, **extend_kw)
+
+
+def _measured(outcome: Outcome, scene: Scene, rundir: Callable[[], RunDir], **extend_kw: Any) -> Summary:
+    """The summary of a core run's outcome, measured until steady where the scene asks for
+    it: a finished run whose summary is current is taken as it is; one that just ran, or
+    whose summary an edited analysis made stale, first goes through :func:`until_steady`
+    (which extends it only if its window has not earned its verdict). ``rundir`` makes the
+    run directory an extension writes through, only when one is needed."""
     if not (outcome.reused and is_current(load_summary(outcome.directory), outcome.record)):
-        extend_kw = {k: kwargs[k] for k in ("np_ranks", "inprocess", "reuse", "template_dirs", "csv") if k in kwargs}
-        outcome = until_steady(outcome, rd, scene, **extend_kw)
+        outcome = until_steady(outcome, rundir(), scene, **extend_kw)
     return summarized(outcome, scene)
 
 
